@@ -1,0 +1,146 @@
+"""The component interface the master drives, and its implementation for native blocks.
+
+Every component (a native block, an external FMU, a compiled subsystem) exposes typed ports,
+its direct feedthrough, flat input/output buffers ``u`` and ``y`` laid out by
+``input_slices``/``output_slices``, and four operations: ``setup``, ``evaluate`` (outputs at
+the current time from the current inputs), ``do_step`` (advance over one macro step with the
+inputs held) and get/set of its internal state (for retries and rollbacks).
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Optional
+
+import numpy as np
+
+from blocks.block import Block
+from blocks.ports import Parameter, Port
+
+
+class Component(ABC):
+    """What the co-simulation master needs of any component."""
+
+    name: str
+    inputs: dict[str, Port]
+    outputs: dict[str, Port]
+    parameters: dict[str, Parameter]
+    feedthrough: dict[str, set[str]]
+    input_slices: dict[str, slice]
+    output_slices: dict[str, slice]
+    u: np.ndarray
+    y: np.ndarray
+
+    #: variables recordable besides outputs: name -> callable returning the current value
+    def probes(self) -> dict[str, callable]:
+        return {}
+
+    @abstractmethod
+    def set_parameters(self, **values) -> None: ...
+
+    @abstractmethod
+    def setup(self, start_time: float) -> None:
+        """Reset internal states to their start values at ``start_time`` [s]."""
+
+    @abstractmethod
+    def evaluate(self, t: float, outputs: Optional[list[str]] = None) -> None:
+        """Write the outputs (all, or the named ports) into ``y`` at time ``t`` [s]."""
+
+    @abstractmethod
+    def do_step(self, t: float, h: float) -> None:
+        """Advance internal states from ``t`` to ``t + h`` [s] with the inputs ``u`` held."""
+
+    def get_state(self):
+        return None
+
+    def set_state(self, state) -> None:
+        pass
+
+    def terminate(self) -> None:
+        pass
+
+
+class BlockComponent(Component):
+    """A native block in the Python engine: fixed-step RK4 with ``substeps`` per macro step."""
+
+    def __init__(self, block: Block, substeps: int = 1):
+        if not isinstance(block, Block):
+            raise TypeError(f"expected a Block, got {block!r}")
+        self.block = block
+        self.name = block.name
+        self.inputs, self.outputs = block.inputs, block.outputs
+        self.parameters = block.parameters
+        self.feedthrough = block.feedthrough
+        self.input_slices, self.output_slices = block.input_slices, block.output_slices
+        self.u = block.input_vector()
+        self.y = np.zeros(block.n_outputs)
+        self.x = block.initial_state()
+        self.substeps = int(substeps)
+        self._f = block._compiled.f
+        self._group_functions: dict[tuple, tuple] = {}
+
+    def set_parameters(self, **values) -> None:
+        self.block.set_parameters(**values)
+
+    def probes(self):
+        names = [e for s in self.block.equations.states for e in s.elements]
+        return {n: (lambda i=i: self.x[i]) for i, n in enumerate(names)}
+
+    @property
+    def state_names(self) -> list[str]:
+        return [e for s in self.block.equations.states for e in s.elements]
+
+    def setup(self, start_time: float) -> None:
+        self.x = self.block.initial_state()
+
+    def _group(self, outputs):
+        key = tuple(outputs) if outputs is not None else None
+        if key not in self._group_functions:
+            if key is None:
+                idx = list(range(self.block.n_outputs))
+            else:
+                idx = [i for name in key for i in range(self.output_slices[name].start,
+                                                        self.output_slices[name].stop)]
+            self._group_functions[key] = (self.block.output_function(idx), np.array(idx, int))
+        return self._group_functions[key]
+
+    def evaluate(self, t, outputs=None):
+        fn, idx = self._group(outputs)
+        self.y[idx] = fn(t, self.x, self.u, self.block.parameter_args)
+
+    def derivatives(self, t, x):
+        return np.array(self._f(t, x, self.u, self.block.parameter_args))
+
+    def do_step(self, t, h):
+        if self.block.n_states == 0:
+            return
+        n = self.substeps
+        dt = h / n
+        x = self.x
+        for k in range(n):
+            x = rk4_step(self.derivatives, t + k * dt, x, dt)
+        self.x = x
+
+    def get_state(self):
+        return self.x.copy()
+
+    def set_state(self, state):
+        self.x = np.array(state, dtype=float)
+
+
+def rk4_step(f, t, x, h):
+    """One classical Runge-Kutta step of dx/dt = f(t, x)."""
+    k1 = f(t, x)
+    k2 = f(t + h / 2, x + h / 2 * k1)
+    k3 = f(t + h / 2, x + h / 2 * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def first_non_finite(values: np.ndarray) -> Optional[int]:
+    """Index of the first NaN/inf in ``values``, or None."""
+    if np.isfinite(values).all():
+        return None
+    return int(np.flatnonzero(~np.isfinite(values))[0])
+
+
+__all__ = ["Component", "BlockComponent", "rk4_step", "first_non_finite"]

@@ -1,0 +1,95 @@
+"""Results in fmpy's convention: a numpy structured array with a 'time' field, then one field
+per recorded variable named 'component.port' (vector elements 'component.port[i]', i from 1)."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+
+class SimulationError(RuntimeError):
+    """A run failed part way. ``result`` holds every output point computed before the failure,
+    ``time`` [s] where it failed, ``component`` the component at fault (if known)."""
+
+    def __init__(self, message: str, result=None, time: Optional[float] = None,
+                 component: Optional[str] = None):
+        super().__init__(message)
+        self.result = result
+        self.time = time
+        self.component = component
+
+
+class NonFiniteError(SimulationError):
+    """A NaN or infinity appeared in an output or a state."""
+
+
+class Recorder:
+    """Preallocated storage of chosen variables at the output points."""
+
+    def __init__(self, names: list[str], getters: list, capacity: int):
+        self.names = names
+        self._getters = getters
+        self._data = np.empty((capacity, len(names) + 1))
+        self._n = 0
+
+    def record(self, t: float) -> None:
+        if self._n == len(self._data):  # only if the clock's estimate was short
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        row = self._data[self._n]
+        row[0] = t
+        for j, get in enumerate(self._getters, start=1):
+            row[j] = get()
+        self._n += 1
+
+    def result(self) -> np.ndarray:
+        dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in self.names])
+        out = np.empty(self._n, dtype=dtype)
+        view = self._data[: self._n]
+        for j, name in enumerate(dtype.names):
+            out[name] = view[:, j]
+        return out
+
+
+def write_csv(result: np.ndarray, path) -> Path:
+    """Write a result to CSV: a header of field names, then one row per output point."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(result.dtype.names)
+        for row in result:
+            writer.writerow([repr(float(v)) for v in row])
+    return path
+
+
+def read_csv(path) -> np.ndarray:
+    """Read a CSV written by write_csv back into a structured array."""
+    with Path(path).open() as fh:
+        reader = csv.reader(fh)
+        names = next(reader)
+        rows = [tuple(float(v) for v in row) for row in reader]
+    return np.array(rows, dtype=[(n, np.float64) for n in names])
+
+
+def plot_result(result: np.ndarray, names=None, path=None, title=None):
+    """Plot recorded variables against time, one axis per variable; save if ``path`` given."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    names = list(names or result.dtype.names[1:])
+    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.8 * len(names) + 0.6),
+                             squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
+        ax.plot(result["time"], result[name])
+        ax.set_ylabel(name, rotation=0, ha="right", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig

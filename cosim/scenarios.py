@@ -1,0 +1,80 @@
+"""The paper's scenario: the duct-cleaning robot tracking a straight line under brush load.
+
+Presets (docs/model.md and docs/presets.md give the reasons and the numbers):
+
+* ``paper``: Table 1 and section 3 taken literally (0.5 N.m motor limit acting at the wheel),
+  with the values the paper leaves out set as in docs/model.md. The platform cannot hold the
+  reference speed: rolling resistance alone needs about 1.7 N.m per side.
+* ``reproduction``: the same, with a gear ratio of 10 between motor and wheel (an assumption:
+  the paper's "simple motor model" gives no transmission), so the wheel-side limit is 5 N.m.
+* ``exact``: no torque limit effect (limit far above any command): the tracker's law acts
+  undisturbed; used by the tests and the load-sweep baseline.
+"""
+from __future__ import annotations
+
+import math
+
+from blocks.brush import BrushArmLoad
+from blocks.motor import MotorSaturation
+from blocks.platform import SkidSteerPlatform
+from blocks.platform_model import PAPER_PLATFORM
+from blocks.reference import StraightLine
+from blocks.tracker import DynamicFeedbackTracker
+
+from .system import System
+
+PRESETS = {
+    "paper": dict(gear_ratio=1.0, tau_max=0.5),
+    "reproduction": dict(gear_ratio=10.0, tau_max=0.5),
+    "exact": dict(gear_ratio=1.0, tau_max=1e6),
+}
+
+#: section 3: initial wheel speed 0.01 m/s, yaw rate 0.02 rad/s; heading along the path.
+INITIAL = dict(p1=0.01, omega=0.02, phi=math.pi / 4)
+DURATION = 60.0  # s, section 3
+TRANSIENT = 10.0  # s: errors are judged after it (slowest designed pole -0.5 1/s: e^-5)
+
+
+def duct_cleaning(preset: str = "paper", *, F_s: float = 50.0, load_model: float = 1.0,
+                  motor_lag: bool = False, reference=None, platform: dict | None = None,
+                  tracker: dict | None = None, brush: dict | None = None,
+                  substeps: int = 1) -> System:
+    """Build the closed loop: reference -> tracker -> motor -> platform, brush loads on both.
+
+    ``platform`` overrides platform parameters for the plant *and* the tracker's model (an
+    exact model); ``tracker`` overrides tracker parameters only (e.g. gains, a mismatched
+    model). The tracked point starts on the reference with the heading of the path.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    shared = {**PAPER_PLATFORM, **(platform or {})}
+    d, phi0 = shared["d"], INITIAL["phi"]
+    ref = reference or StraightLine("reference")
+    zx0, zy0 = ref.outputs_of(0.0, [], [])[:2]
+    plant = SkidSteerPlatform("platform", **shared,
+                              X_start=zx0 - d * math.cos(phi0), Y_start=zy0 - d * math.sin(phi0),
+                              phi_start=phi0, p1_start=INITIAL["p1"],
+                              p2_start=-d * INITIAL["omega"])
+    law = DynamicFeedbackTracker("tracker", **shared, load_model=load_model, **(tracker or {}))
+    arm = BrushArmLoad("brush", W=shared["W"], F_s=F_s, **(brush or {}))
+    motor = MotorSaturation("motor", lag=motor_lag, **PRESETS[preset])
+
+    system = System("duct_cleaning")
+    for block in (ref, arm, law, motor, plant):
+        system.add(block, substeps=substeps)
+    for port in ("zd", "zd_dot", "zd_ddot", "zd_dddot"):
+        system.connect(f"{ref.name}.{port}", f"tracker.{port}")
+    system.connect("platform.position", "tracker.position")
+    system.connect("platform.heading", "tracker.heading")
+    system.connect("platform.v_body", "tracker.v_body")
+    for port in ("dFz", "dFy"):
+        system.connect(f"brush.{port}", f"platform.{port}")
+        system.connect(f"brush.{port}", f"tracker.{port}")
+    system.connect("tracker.tau_cmd", "motor.tau_cmd")
+    system.connect("motor.tau", "platform.tau")
+    return system
+
+
+RECORD = ["platform.position", "platform.heading", "platform.v_body", "platform.z",
+          "platform.N", "platform.F_lateral", "reference.zd", "tracker.error", "tracker.tau_cmd",
+          "motor.tau", "motor.at_limit", "brush.theta", "brush.contact_case"]

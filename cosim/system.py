@@ -1,0 +1,206 @@
+"""cosim.System: components, checked connections, fixed inputs and parameters."""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import numpy as np
+
+from blocks.block import Block
+from blocks.ports import BOOLEAN, INTEGER, REAL
+from blocks.units import UnitError, conversion_factor
+
+from .component import BlockComponent, Component
+
+
+class WiringError(ValueError):
+    """A connection or fixed input is invalid; the message names both ends."""
+
+_REF = re.compile(r"^(?P<comp>[A-Za-z_][\w]*)\.(?P<port>[A-Za-z_]\w*)(\[(?P<index>\d+)\])?$")
+_TYPE_OK = {(REAL, REAL), (INTEGER, INTEGER), (BOOLEAN, BOOLEAN), (INTEGER, REAL), (BOOLEAN, REAL)}
+
+
+@dataclass(frozen=True)
+class PortRef:
+    """``component.port`` or ``component.port[i]`` (i from 1) resolved to buffer indices."""
+
+    component: str
+    port: str
+    index: Optional[int]
+    slice: slice
+
+    def __str__(self):
+        return f"{self.component}.{self.port}" + (f"[{self.index}]" if self.index else "")
+
+    @property
+    def size(self) -> int:
+        return self.slice.stop - self.slice.start
+
+
+@dataclass(frozen=True)
+class Connection:
+    source_ref: PortRef
+    target_ref: PortRef
+    factor: float
+    offset: float
+    gain: float
+
+    @property
+    def source(self):
+        return (self.source_ref.component, self.source_ref.port)
+
+    @property
+    def target(self):
+        return (self.target_ref.component, self.target_ref.port)
+
+
+class System:
+    """A set of components wired by checked connections.
+
+    Units: a connection between compatible units is scaled automatically (mm -> m: 1e-3);
+    incompatible dimensions are an error. An optional linear transform
+    ``target = gain * converted(source) + offset`` is applied after conversion, in the
+    target's unit.
+    """
+
+    def __init__(self, name: str = "system"):
+        self.name = name
+        self.components: dict[str, Component] = {}
+        self.connections: list[Connection] = []
+        self.fixed_inputs: dict[tuple[str, str], tuple[PortRef, np.ndarray]] = {}
+
+    # -- building ------------------------------------------------------------------------------
+    def add(self, component: Union[Block, Component], substeps: int = 1) -> Component:
+        """Add a block (wrapped for the Python engine) or any Component; names must be unique."""
+        comp = BlockComponent(component, substeps) if isinstance(component, Block) else component
+        if not isinstance(comp, Component):
+            raise TypeError(f"{self.name}: cannot add {component!r}: not a Block or Component")
+        if comp.name in self.components:
+            raise ValueError(f"{self.name}: a component named {comp.name!r} exists already")
+        if not re.match(r"^[A-Za-z_]\w*$", comp.name):
+            raise ValueError(f"{self.name}: component name {comp.name!r} is not an identifier")
+        self.components[comp.name] = comp
+        return comp
+
+    def __getitem__(self, name: str) -> Component:
+        try:
+            return self.components[name]
+        except KeyError:
+            raise KeyError(f"{self.name}: no component named {name!r}; "
+                           f"known: {', '.join(self.components)}") from None
+
+    def _resolve(self, ref: str, direction: str) -> PortRef:
+        m = _REF.match(ref.strip()) if isinstance(ref, str) else None
+        if not m:
+            raise WiringError(f"{self.name}: {ref!r} is not of the form 'component.port' or "
+                                  f"'component.port[i]'")
+        comp = self[m.group("comp")]
+        port_name = m.group("port")
+        ports = comp.outputs if direction == "output" else comp.inputs
+        if port_name not in ports:
+            other = comp.inputs if direction == "output" else comp.outputs
+            hint = f" ({port_name!r} is an {'input' if direction == 'output' else 'output'})" \
+                if port_name in other else ""
+            raise WiringError(f"{self.name}: {comp.name} has no {direction} {port_name!r}"
+                                  f"{hint}; its {direction}s: {', '.join(ports)}")
+        port = ports[port_name]
+        whole = (comp.output_slices if direction == "output" else comp.input_slices)[port_name]
+        index = m.group("index")
+        if index is None:
+            return PortRef(comp.name, port_name, None, whole)
+        i = int(index)
+        if not 1 <= i <= port.shape:
+            raise WiringError(f"{self.name}: index {i} of {comp.name}.{port_name} is out of "
+                                  f"range 1..{port.shape}")
+        return PortRef(comp.name, port_name, i, slice(whole.start + i - 1, whole.start + i))
+
+    def port(self, ref: str):
+        """The Port declaration behind 'component.port' (input or output)."""
+        m = _REF.match(ref)
+        comp = self[m.group("comp")]
+        return comp.outputs.get(m.group("port")) or comp.inputs[m.group("port")]
+
+    def connect(self, source: str, target: str, gain: float = 1.0, offset: float = 0.0) -> Connection:
+        """Wire an output to an input, checking direction, type, shape, units and drivers."""
+        src = self._resolve(source, "output")
+        dst = self._resolve(target, "input")
+        sport = self.components[src.component].outputs[src.port]
+        dport = self.components[dst.component].inputs[dst.port]
+        where = f"{self.name}: connect {src} -> {dst}"
+        if (sport.type, dport.type) not in _TYPE_OK:
+            raise WiringError(f"{where}: type {sport.type} cannot drive type {dport.type}")
+        if src.size != dst.size:
+            raise WiringError(f"{where}: shape mismatch, {src.size} values into {dst.size}")
+        try:
+            factor = conversion_factor(sport.unit, dport.unit)
+        except UnitError as err:
+            raise WiringError(f"{where}: {err}") from None
+        for existing in self.connections:
+            if existing.target_ref.component == dst.component and _overlap(existing.target_ref.slice, dst.slice):
+                raise WiringError(f"{where}: {dst} is already driven by {existing.source_ref}")
+        for (cname, pname), (ref, _) in self.fixed_inputs.items():
+            if cname == dst.component and _overlap(ref.slice, dst.slice):
+                raise WiringError(f"{where}: {ref} has a fixed value already")
+        con = Connection(src, dst, float(factor), float(offset), float(gain))
+        self.connections.append(con)
+        return con
+
+    def set_input(self, target: str, value) -> None:
+        """Give an unconnected input (or one element) a constant value, in the input's unit."""
+        dst = self._resolve(target, "input")
+        values = np.broadcast_to(np.asarray(value, dtype=float), (dst.size,)).copy()
+        if not np.isfinite(values).all():
+            raise WiringError(f"{self.name}: value for {dst} is not finite: {value!r}")
+        for con in self.connections:
+            if con.target_ref.component == dst.component and _overlap(con.target_ref.slice, dst.slice):
+                raise WiringError(f"{self.name}: {dst} is driven by {con.source_ref}; "
+                                      f"cannot also fix its value")
+        self.fixed_inputs[(dst.component, str(dst))] = (dst, values)
+
+    def set_parameters(self, component: str, **values) -> None:
+        self[component].set_parameters(**values)
+
+    # -- checks --------------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Every input element must be connected or given a value."""
+        missing = []
+        for cname, comp in self.components.items():
+            covered = np.zeros(len(comp.u), dtype=bool)
+            for con in self.connections:
+                if con.target_ref.component == cname:
+                    covered[con.target_ref.slice] = True
+            for (c, _), (ref, _) in self.fixed_inputs.items():
+                if c == cname:
+                    covered[ref.slice] = True
+            for pname, sl in comp.input_slices.items():
+                if not covered[sl].all():
+                    missing.append(f"{cname}.{pname}")
+        if missing:
+            raise WiringError(f"{self.name}: unconnected inputs with no value: "
+                                  f"{', '.join(missing)} (connect them or use set_input)")
+
+    # -- running -------------------------------------------------------------------------------
+    def simulate(self, start_time=0.0, stop_time=1.0, step=1e-3, output_interval=None,
+                 record=None, engine="cosim", order="gauss-seidel", algebraic_loops="error",
+                 loop_tolerance=1e-10, loop_max_iterations=100):
+        """Run the system; returns a structured array (fields 'time', then 'component.port').
+
+        engine: 'cosim' (each component steps on its own, inputs held over the macro step),
+        'monolithic' (all native states as one ODE, RK4 at ``step``/substeps) or 'compiled'
+        (the monolithic equations in generated C). order: 'gauss-seidel' or 'jacobi'.
+        On failure a SimulationError carries the results computed so far in ``.result``.
+        """
+        from .engines import make_engine
+        runner = make_engine(self, engine, order=order, algebraic_loops=algebraic_loops,
+                             loop_tolerance=loop_tolerance,
+                             loop_max_iterations=loop_max_iterations)
+        return runner.run(start_time, stop_time, step, output_interval, record)
+
+    def linearize(self, *args, **kwargs):
+        from .linearize import linearize_system
+        return linearize_system(self, *args, **kwargs)
+
+
+def _overlap(a: slice, b: slice) -> bool:
+    return a.start < b.stop and b.start < a.stop
