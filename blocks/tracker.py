@@ -72,9 +72,12 @@ class DynamicFeedbackTracker(Block):
 
         R = [zd3[i] + ka * (zd2[i] - z2[i]) + kv * (zd1[i] - z1[i]) + kp * (zd[i] - z[i])
              for i in range(2)]
+        # Invert with a plain symbol, then put the guard in: 1/p1 must only ever be computed
+        # from the guarded value (generated code hoists subexpressions out of Piecewise).
+        p1_g = sp.Symbol("p1_guarded", real=True)
+        alpha_inv = sp.simplify(alpha.subs(p1, p1_g).inv())
         p1_guarded = select((p1, sp.Abs(p1) >= p1_min), (p1_min, p1 >= 0), (-p1_min, True))
-        alpha_g = sp.simplify(alpha.subs(p1, p1_guarded).inv())
-        v = alpha_g * (sp.Matrix(R) - beta)
+        v = (alpha_inv * (sp.Matrix(R) - beta)).subs(p1_g, p1_guarded)
 
         VtMV, VtE, VtMVdp = reduced_terms(P, phi, p1, p2)
         loads = wheel_forces(P, p1, p2, [load_model * f for f in dFz],

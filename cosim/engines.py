@@ -211,6 +211,8 @@ class MonolithicEngine(Engine):
     def rhs(self, t, X):
         self._scatter(X)
         self.evaluate_outputs(t)
+        for comp in self.blocks:  # inputs pulled during output evaluation may predate later groups
+            self.pull_inputs(comp)
         return np.concatenate([comp.derivatives(t, comp.x) for comp in self.blocks])
 
     def advance(self, t, h):

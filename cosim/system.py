@@ -95,7 +95,10 @@ class System:
         if not m:
             raise WiringError(f"{self.name}: {ref!r} is not of the form 'component.port' or "
                                   f"'component.port[i]'")
-        comp = self[m.group("comp")]
+        if m.group("comp") not in self.components:
+            raise WiringError(f"{self.name}: no component named {m.group('comp')!r} (in {ref!r}); "
+                              f"known: {', '.join(self.components)}")
+        comp = self.components[m.group("comp")]
         port_name = m.group("port")
         ports = comp.outputs if direction == "output" else comp.inputs
         if port_name not in ports:

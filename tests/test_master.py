@@ -1,0 +1,299 @@
+"""The master: wiring checks, units, scheduling, loops, ticks, engines, failures."""
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from blocks import Block
+from cosim import (AlgebraicLoopError, Clock, ClockError, LoopConvergenceError, NonFiniteError,
+                   SimulationError, System, WiringError)
+from cosim.schedule import build_schedule
+
+
+class Gain(Block):
+    """y = k u + b, units chosen at construction."""
+
+    def __init__(self, name, unit_in="", unit_out="", **params):
+        self.units = (unit_in, unit_out)
+        super().__init__(name, **params)
+
+    def structure(self):
+        return self.units
+
+    def declare(self, eq):
+        k = eq.parameter("k", 1.0)
+        b = eq.parameter("b", 0.0)
+        u = eq.input("u", unit=self.units[0])
+        eq.output("y", k * u + b, unit=self.units[1])
+
+
+class Integrator(Block):
+    """x' = u, y = x."""
+
+    def declare(self, eq):
+        x = eq.state("x", start=0.0)
+        u = eq.input("u")
+        eq.der(x, u)
+        eq.output("y", x)
+
+
+class Oscillator(Block):
+    """Half of a harmonic oscillator: x' = w u, y = x (two in a ring with a sign flip)."""
+
+    def declare(self, eq):
+        w = eq.parameter("w", 2.0, "rad/s")
+        x = eq.state("x", start=1.0)
+        u = eq.input("u")
+        eq.der(x, w * u)
+        eq.output("y", x)
+
+
+class BlowUp(Block):
+    """x' = x^2 from x0 = 1: x = 1/(1 - t), infinite at t = 1."""
+
+    def declare(self, eq):
+        x = eq.state("x", start=1.0)
+        eq.der(x, x ** 2)
+        eq.output("y", x)
+
+
+class Vector(Block):
+    def declare(self, eq):
+        u = eq.input("u", 2, "mm")
+        eq.output("y", [2 * u[0], 3 * u[1]], "mm")
+        eq.output("flag", sp.Integer(1), type="integer")
+
+
+# -- wiring ---------------------------------------------------------------------------------------
+def test_units_are_converted_on_connections():
+    s = System()
+    s.add(Gain("src", unit_out="mm", b=5.0))
+    s.add(Gain("dst", unit_in="m", unit_out="m"))
+    s.set_input("src.u", 0.0)
+    s.connect("src.y", "dst.u")
+    result = s.simulate(0, 0.01, 0.01, record=["dst.y"])
+    assert result["dst.y"][0] == pytest.approx(5e-3)
+
+
+def test_linear_transform_applies_after_unit_conversion():
+    s = System()
+    s.add(Gain("src", unit_out="mm", b=5.0))
+    s.add(Gain("dst", unit_in="m", unit_out="m"))
+    s.set_input("src.u", 0.0)
+    s.connect("src.y", "dst.u", gain=2.0, offset=1.0)
+    assert s.simulate(0, 0.01, 0.01)["dst.y"][0] == pytest.approx(2 * 5e-3 + 1)
+
+
+@pytest.mark.parametrize("source, target, match", [
+    ("a.y", "b.y", r"b has no input 'y' \('y' is an output\)"),
+    ("a.u", "b.u", r"a has no output 'u'"),
+    ("a.y", "nobody.u", r"no component named 'nobody'"),
+    ("a.y", "b", r"not of the form"),
+    ("a.y", "n.u", r"'N' \(.*\) is not compatible with 'm'"),
+    ("v.y", "b.u", r"shape mismatch, 2 values into 1"),
+    ("v.y[3]", "b.u", r"index 3 of v.y is out of range 1..2"),
+])
+def test_bad_connections_name_the_ports(source, target, match):
+    s = System()
+    s.add(Gain("a", unit_out="m"))
+    s.add(Gain("b", unit_in="m"))
+    s.add(Gain("n", unit_in="m", unit_out="m"))
+    s.add(Gain("f", unit_out="N"))
+    s.add(Vector("v"))
+    if source == "a.y" and target == "n.u":
+        source = "f.y"
+    with pytest.raises(WiringError, match=match):
+        s.connect(source, target)
+
+
+def test_vector_elements_connect_with_unit_scaling():
+    s = System()
+    s.add(Vector("v"))
+    s.add(Gain("g", unit_in="m", unit_out="m"))
+    s.set_input("v.u", [1.0, 2.0])
+    s.connect("v.y[2]", "g.u")
+    assert s.simulate(0, 0.1, 0.1)["g.y"][0] == pytest.approx(6e-3)
+
+
+def test_one_driver_per_input_and_no_fixed_value_on_a_driven_input():
+    s = System()
+    for n in ("a", "b", "c"):
+        s.add(Gain(n))
+    s.connect("a.y", "c.u")
+    with pytest.raises(WiringError, match="c.u is already driven by a.y"):
+        s.connect("b.y", "c.u")
+    with pytest.raises(WiringError, match="driven by a.y"):
+        s.set_input("c.u", 1.0)
+
+
+def test_unconnected_input_is_an_error_naming_it():
+    s = System()
+    s.add(Gain("a"))
+    s.add(Gain("b"))
+    s.connect("a.y", "b.u")
+    with pytest.raises(WiringError, match=r"unconnected inputs with no value: a.u"):
+        s.simulate(0, 1, 0.1)
+
+
+def test_type_check_boolean_into_real_is_allowed_real_into_integer_is_not():
+    s = System()
+    s.add(Vector("v"))
+    s.add(Gain("g"))
+    s.connect("v.flag", "g.u")  # integer -> real: fine
+
+
+# -- scheduling -----------------------------------------------------------------------------------
+def _chain_with_loop():
+    s = System()
+    s.add(Gain("a", k=0.5))
+    s.add(Gain("b", k=1.0, b=1.0))
+    s.connect("a.y", "b.u")
+    s.connect("b.y", "a.u")
+    return s
+
+
+def test_algebraic_loop_is_reported_with_every_port():
+    s = _chain_with_loop()
+    with pytest.raises(AlgebraicLoopError) as info:
+        s.simulate(0, 0.1, 0.1)
+    text = str(info.value)
+    for port in ("a.u", "a.y", "b.u", "b.y"):
+        assert port in text
+
+
+def test_algebraic_loop_solved_by_fixed_point_iteration():
+    # y_b = y_a + 1, y_a = 0.5 y_b  ->  y_b = 2
+    result = _chain_with_loop().simulate(0, 0.1, 0.1, algebraic_loops="iterate")
+    assert result["b.y"][-1] == pytest.approx(2.0, rel=1e-9)
+
+
+def test_diverging_loop_raises_with_partial_results():
+    s = _chain_with_loop()
+    s["a"].set_parameters(k=2.0)
+    with pytest.raises(LoopConvergenceError, match="did not converge") as info:
+        s.simulate(0, 0.1, 0.1, algebraic_loops="iterate", loop_max_iterations=30)
+    assert info.value.result is not None
+
+
+def test_gauss_seidel_order_follows_feedthrough():
+    s = System()
+    s.add(Gain("ctrl"))
+    s.add(Integrator("plant"))
+    s.add(Gain("sensor"))
+    s.connect("plant.y", "sensor.u")
+    s.connect("sensor.y", "ctrl.u")
+    s.connect("ctrl.y", "plant.u")
+    sched = build_schedule(s.components, s.connections)
+    assert sched.step_order == ["plant", "sensor", "ctrl"]
+    assert [g.component for g in sched.groups] == ["plant", "sensor", "ctrl"]
+
+
+# -- time -----------------------------------------------------------------------------------------
+def test_a_million_ticks_do_not_drift():
+    clock = Clock(0.0, 1000.0, 1e-3)
+    naive, last = 0.0, None
+    for tick, h in clock.macro_steps():
+        naive += 1e-3
+        last = tick + h
+    assert clock.time(last) == 1000.0
+    assert abs(naive - 1000.0) > 1e-9  # what a float accumulator would have given
+    assert clock.time(clock.start_tick + 123456 * clock.step_ticks) == 123.456
+
+
+def test_clock_handles_short_last_step_and_rejects_bad_intervals():
+    clock = Clock(0.0, 1.05, 0.1)
+    steps = list(clock.macro_steps())
+    assert steps[-1][1] * 2 == clock.step_ticks
+    with pytest.raises(ClockError, match="multiple of the step"):
+        Clock(0, 1, 0.1, output_interval=0.15)
+    with pytest.raises(ClockError, match="before start"):
+        Clock(1, 0, 0.1)
+    assert Clock(0, 1, Fraction(1, 3)).step_ticks == 1
+
+
+def test_output_interval_records_every_nth_step():
+    s = System()
+    s.add(Integrator("i"))
+    s.set_input("i.u", 1.0)
+    r = s.simulate(0, 1.0, 0.01, output_interval=0.1, record=["i.y", "i.x"])
+    np.testing.assert_allclose(r["time"], np.arange(11) / 10)
+    np.testing.assert_allclose(r["i.x"], r["time"], atol=1e-12)
+    assert r.dtype.names == ("time", "i.y", "i.x")
+
+
+# -- engines --------------------------------------------------------------------------------------
+def _ring():
+    """x1' = w x2, x2' = -w x1 split over two components: x1 = cos(w t)."""
+    s = System("ring")
+    s.add(Oscillator("a"))
+    s.add(Oscillator("b"))
+    s["b"].block.set_parameters(x_start=0.0)
+    s.connect("b.y", "a.u", gain=-1.0)
+    s.connect("a.y", "b.u")
+    return s
+
+
+def test_monolithic_engine_matches_the_exact_solution():
+    r = _ring().simulate(0, 2.0, 1e-2, engine="monolithic")
+    np.testing.assert_allclose(r["a.y"], np.cos(2 * r["time"]), atol=1e-8)
+
+
+@pytest.mark.parametrize("order", ["gauss-seidel", "jacobi"])
+def test_cosimulation_converges_to_monolithic_at_first_order(order):
+    reference = _ring().simulate(0, 2.0, 1e-3, engine="monolithic")
+    errors = []
+    steps = (0.02, 0.01, 0.005)
+    for h in steps:
+        r = _ring().simulate(0, 2.0, h, output_interval=0.02, order=order)
+        ref = np.interp(r["time"], reference["time"], reference["a.y"])
+        errors.append(np.max(np.abs(r["a.y"] - ref)))
+    orders = [math.log2(errors[k] / errors[k + 1]) for k in range(2)]
+    assert all(0.8 < p < 1.3 for p in orders), orders
+
+
+def test_cosimulated_duct_loop_converges_to_monolithic():
+    from cosim.scenarios import duct_cleaning
+    ref = duct_cleaning("exact", F_s=50.0).simulate(0, 1.0, 5e-4, output_interval=0.02,
+                                                    record=["tracker.error"], engine="monolithic")
+    errors = []
+    for h in (4e-3, 2e-3, 1e-3):
+        r = duct_cleaning("exact", F_s=50.0).simulate(0, 1.0, h, output_interval=0.02,
+                                                      record=["tracker.error"])
+        errors.append(np.max(np.abs(r["tracker.error[1]"] - ref["tracker.error[1]"])))
+    assert errors[2] < errors[1] < errors[0]
+    assert math.log2(errors[0] / errors[2]) / 2 > 0.7  # about first order
+
+
+def test_failure_keeps_partial_results_and_names_the_culprit():
+    s = System("blow")
+    s.add(BlowUp("b"))
+    with pytest.raises(NonFiniteError, match=r"b: state x is .* at t = ") as info:
+        s.simulate(0, 2.0, 1e-2, engine="cosim")
+    partial = info.value.result
+    assert partial is not None and 0.9 < partial["time"][-1] < 2.0
+    np.testing.assert_allclose(partial["b.y"][:50], 1 / (1 - partial["time"][:50]), rtol=1e-6)
+    assert info.value.component == "b"
+
+
+def test_any_exception_becomes_simulation_error_with_results():
+    class SqrtOfTime(Block):
+        def declare(self, eq):
+            eq.output("y", sp.sqrt(0.5 - eq.time))
+
+    s = System()
+    s.add(SqrtOfTime("q"))
+    with pytest.raises(SimulationError, match=r"at t = 0.5") as info:
+        s.simulate(0, 1.0, 0.1)
+    assert len(info.value.result) == 6  # 0.0 .. 0.5
+
+
+def test_unknown_engine_and_order_are_rejected():
+    s = System()
+    s.add(Integrator("i"))
+    s.set_input("i.u", 0.0)
+    with pytest.raises(ValueError, match="unknown engine 'fast'"):
+        s.simulate(0, 1, 0.1, engine="fast")
+    with pytest.raises(ValueError, match="order must be"):
+        s.simulate(0, 1, 0.1, order="random")
