@@ -7,18 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import summarize
+from .metrics import summarize, wheel_torque_limit
 from .report import figure8, load_sweep_figure
 from .results import SimulationError, write_csv
-from .scenarios import DURATION, PRESETS, RECORD, TRANSIENT, duct_cleaning
+from .scenarios import DURATION, RECORD, TRANSIENT, duct_cleaning
 
 log = logging.getLogger(__name__)
-
-
-def wheel_torque_limit(preset: str) -> float:
-    """Wheel-side torque limit of a preset [N.m] (motor limit times gear ratio)."""
-    motor = PRESETS[preset]
-    return motor["tau_max"] * motor["gear_ratio"]
 
 
 def run_duct_cleaning(preset="paper", out="out", stop=DURATION, step=1e-3, output_interval=0.01,
@@ -40,8 +34,11 @@ def run_duct_cleaning(preset="paper", out="out", stop=DURATION, step=1e-3, outpu
     transient = min(TRANSIENT, stop / 2)
     summary = {"preset": preset, "engine": engine, "F_s [N]": F_s, "load_model": load_model,
                "stop [s]": stop, "step [s]": step, "status": status, "error": error_text,
-               "wheel torque limit [N.m]": tau_limit,
-               **summarize(result, transient=transient, tau_limit=tau_limit)}
+               "wheel torque limit [N.m]": tau_limit}
+    try:
+        summary.update(summarize(result, transient=transient, tau_limit=tau_limit))
+    except ValueError as err:  # a run that failed early has nothing after the transient
+        summary["metrics"] = f"not available: {err}"
     figure8(result, out / "figure8.png", tau_limit,
             title=f"duct cleaning, preset '{preset}', F_s = {F_s:g} N")
     if load_sweep:

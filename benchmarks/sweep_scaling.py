@@ -1,0 +1,82 @@
+"""Runs per second of one sweep in-process (serial), on 1 and on 2 Dask workers.
+
+    PYTHONPATH=. python benchmarks/sweep_scaling.py [--runs 16] [--stop-time 10]
+
+The sweep: preset 'reproduction', brush.F_s over ``--runs`` values in [0, 100] N, ``--stop-time``
+simulated seconds per run, 1 ms steps, cosim engine. Workers are warmed up first (the first
+block built in a process generates its numeric functions, ~2 s), so the figures are steady
+state; the warm-up time is printed too. Prints the machine, the load average before and after
+(other jobs on the machine distort the figures) and the scaling ratio 2 workers / 1 worker.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def warm_up():
+    """Build the scenario once in this process (generates the blocks' numeric functions)."""
+    from cosim.scenarios import duct_cleaning
+    duct_cleaning("reproduction")
+    return os.getpid()
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def main():
+    from distributed import Client, LocalCluster
+
+    from cosim.sweep import sweep
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=16, help="runs in the sweep (default 16)")
+    ap.add_argument("--stop-time", type=float, default=10.0, help="simulated s per run")
+    ap.add_argument("--batch-size", type=int, help="runs per Dask task (default: sweep's own)")
+    args = ap.parse_args()
+    kw = dict(grid={"brush.F_s": list(np.linspace(0.0, 100.0, args.runs))},
+              fixed={"preset": "reproduction"},
+              simulate=dict(stop_time=args.stop_time, step=1e-3, output_interval=0.01),
+              transient=min(5.0, args.stop_time / 2), progress=False)
+
+    print(f"machine: nproc {os.cpu_count()}, {cpu_model()}, Python {platform.python_version()}")
+    print(f"sweep: {args.runs} runs x {args.stop_time:g} s simulated, preset 'reproduction', "
+          f"cosim engine, 1 ms steps; load average before {os.getloadavg()[0]:.2f}")
+    warm_up()
+    serial = sweep(executor="serial", **kw)
+    print(f"serial (this process): {serial.elapsed:7.2f} s  {serial.runs_per_second:6.3f} runs/s")
+    rates = {}
+    reference = serial.rows
+    for n in (1, 2):
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                Client(cluster) as client:
+            t0 = time.perf_counter()
+            client.run(warm_up)
+            warm = time.perf_counter() - t0
+            result = sweep(scheduler=client, batch_size=args.batch_size, **kw)
+        assert not result.failed, result.failed[:1]
+        same = all(a[m] == b[m] for a, b in zip(result.rows, reference) for m in result.metrics)
+        rates[n] = result.runs_per_second
+        print(f"{n} worker(s):           {result.elapsed:7.2f} s  {rates[n]:6.3f} runs/s  "
+              f"(warm-up {warm:.1f} s; metrics identical to serial: {same})")
+    print(f"scaling 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x "
+          f"(ideal {min(2, os.cpu_count() or 1)}x); load average after "
+          f"{os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
