@@ -53,17 +53,27 @@ def fill_vector(owner: str, kind: str, groups, base: np.ndarray, values) -> np.n
     names (``p1``, a vector ``tau`` with all its values, or one element ``tau[2]``; an
     ``owner.`` prefix is allowed) to values. Unknown names and wrong sizes raise
     OperatingPointError naming ``owner`` and the entry."""
-    out = np.array(base, dtype=float)
-    if values is None:
-        return out
     names = [n for n, _, _ in groups]
-    if not isinstance(values, Mapping):
-        arr = np.asarray(values, dtype=float).ravel()
-        if arr.size != out.size:
+    size = sum(shape for _, shape, _ in groups)
+
+    def check_size(arr):
+        if arr.size != size:
             listing = ", ".join(f"{n}[{s}]" if s > 1 else n for n, s, _ in groups)
             raise OperatingPointError(f"{owner}: {kind} vector has {arr.size} values, expected "
-                                      f"{out.size} ({listing or 'none'})")
-        out[:] = arr
+                                      f"{size} ({listing or 'none'})")
+        return arr
+
+    def floats(value, what):
+        try:
+            return np.asarray(value, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise OperatingPointError(f"{owner}: {what} must be numbers, got {value!r}") from None
+
+    out = check_size(np.array(base, dtype=float).ravel())
+    if values is None:
+        pass
+    elif not isinstance(values, Mapping):
+        out[:] = check_size(floats(values, f"the {kind} vector"))
     else:
         by_name = {n: (s, sl) for n, s, sl in groups}
         for key, value in values.items():
@@ -81,7 +91,7 @@ def fill_vector(owner: str, kind: str, groups, base: np.ndarray, values) -> np.n
             else:
                 raise OperatingPointError(f"{owner}: no {kind} named {key!r}; {kind}s: "
                                           f"{', '.join(names) or 'none'}")
-            arr = np.asarray(value, dtype=float).ravel()
+            arr = floats(value, f"{kind} {key!r}")
             if arr.size not in (1, shape):
                 raise OperatingPointError(f"{owner}: {kind} {key!r} has {arr.size} values, "
                                           f"expected {shape}")
@@ -114,8 +124,10 @@ def block_point(block, point=None, t=None, states=None, inputs=None) -> Operatin
     """Resolve an operating point of ``block``.
 
     ``point``: None (start states, start inputs, t = 0 unless given), an OperatingPoint, or a
-    simulation result (structured array with fields ``block.state``; needs ``t``). ``states``
-    and ``inputs`` (sequences or name -> value mappings) override what ``point`` gives.
+    simulation result (structured array with fields ``block.state``; needs ``t``; a result
+    holds no block inputs, so give them in ``inputs``, else the ports' start values are used;
+    :meth:`System.linearize` derives them from the wiring instead). ``states`` and ``inputs``
+    (sequences or name -> value mappings) override what ``point`` gives.
     """
     eq = block.equations
     x_groups = layout(eq.states, block.state_slices)
@@ -128,8 +140,8 @@ def block_point(block, point=None, t=None, states=None, inputs=None) -> Operatin
         fields = [f"{block.name}.{e}" for e in element_labels(eq.states)]
         t0, x0, u0 = t, sample(point, t, fields, block.name), block.input_vector()
     else:
-        raise OperatingPointError(f"{block.name}: operating point must be None, an "
-                                  f"OperatingPoint or a simulation result, got {type(point).__name__}")
+        raise OperatingPointError(f"{block.name}: operating point must be None, an OperatingPoint "
+                                  f"or a simulation result, got {type(point).__name__}")
     x = fill_vector(block.name, "state", x_groups, x0, states)
     u = fill_vector(block.name, "input", u_groups, u0, inputs)
     return OperatingPoint(float(t0), x, u)
@@ -239,8 +251,8 @@ def trim_block(block, point=None, *, t=None, states=None, inputs=None,
     for kind, spec, names in (("der", derivatives, x_names), ("out", outputs, y_names)):
         for name, value in (spec or {}).items():
             if name not in names:
-                raise OperatingPointError(f"{block.name}: no {'state' if kind == 'der' else 'output'}"
-                                          f" element {name!r} to trim")
+                what = "state" if kind == "der" else "output"
+                raise OperatingPointError(f"{block.name}: no {what} element {name!r} to trim")
             targets.append((kind, names.index(name), float(value), name))
 
     def unpack(z):

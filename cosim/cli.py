@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
+    from .cli_tools import add_parsers  # run SYSTEM as a file too, and info
+    add_parsers(sub)
     for module in ("fmu.export_cli", "cosim.sweep_cli"):
         try:
             mod = __import__(module, fromlist=["add_parser"])

@@ -44,19 +44,39 @@ class Engine:
                                        allow_loops=algebraic_loops == "iterate")
         self.loop_tolerance = loop_tolerance
         self.loop_max_iterations = loop_max_iterations
-        self._incoming = {name: [] for name in self.components}
-        for con in system.connections:
-            src = self.components[con.source_ref.component]
-            self._incoming[con.target_ref.component].append(
-                (src, con.source_ref.slice, con.target_ref.slice, con.factor * con.gain, con.offset))
+        self._incoming = self._gather_plan(system)
         self._groups = [(self.components[g.component], g.outputs, g.loop, _indices(
             self.components[g.component], g.outputs)) for g in self.schedule.groups]
         self.time = None
 
     # -- signal flow -----------------------------------------------------------------------------
+    def _gather_plan(self, system):
+        """Per target component, one indexed copy per source component (the hot path)."""
+        plan = {name: {} for name in self.components}
+        for con in system.connections:
+            entry = plan[con.target_ref.component].setdefault(con.source_ref.component,
+                                                              ([], [], [], []))
+            src, dst = con.source_ref.slice, con.target_ref.slice
+            entry[0].extend(range(src.start, src.stop))
+            entry[1].extend(range(dst.start, dst.stop))
+            entry[2].extend([con.factor * con.gain] * (src.stop - src.start))
+            entry[3].extend([con.offset] * (src.stop - src.start))
+        result = {}
+        for target, sources in plan.items():
+            result[target] = []
+            for source, (s_idx, d_idx, k, off) in sources.items():
+                k, off = np.array(k), np.array(off)
+                linear = None if (np.all(k == 1) and np.all(off == 0)) else (k, off)
+                result[target].append((self.components[source], np.array(s_idx), np.array(d_idx),
+                                       linear))
+        return result
+
     def pull_inputs(self, comp) -> None:
-        for src, s_sl, d_sl, k, off in self._incoming[comp.name]:
-            comp.u[d_sl] = src.y[s_sl] * k + off
+        for src, s_idx, d_idx, linear in self._incoming[comp.name]:
+            if linear is None:
+                comp.u[d_idx] = src.y[s_idx]
+            else:
+                comp.u[d_idx] = src.y[s_idx] * linear[0] + linear[1]
 
     def _evaluate_group(self, t, comp, outputs, idx):
         self.pull_inputs(comp)

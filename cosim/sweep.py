@@ -212,10 +212,12 @@ class RunSpec:
 def run_one(spec: RunSpec, index: int, values: dict) -> dict:
     """Build, parametrize, simulate, summarize one run; never raises.
 
-    Returns {'run', 'metrics', 'status', 'error', 'wall_time' [s], 'trace' (or None)}."""
+    Returns {'run', 'metrics', 'status', 'error', 'wall_time' [s], 'cpu_time' [s] (this
+    process's CPU time: unlike wall time, not inflated by other jobs on the machine),
+    'trace' (or None)}."""
     out = {"run": index, "metrics": {}, "status": "ok", "error": "", "trace": None}
     trace = None
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         builder_kwargs, components = split_parameters({**spec.fixed, **values})
         system = resolve_scenario(spec.scenario)(**builder_kwargs)
@@ -230,6 +232,7 @@ def run_one(spec: RunSpec, index: int, values: dict) -> dict:
     except Exception as err:
         out.update(status="failed", error=f"{type(err).__name__}: {err}", metrics={})
     out["wall_time"] = time.perf_counter() - start
+    out["cpu_time"] = time.process_time() - cpu_start
     out["trace"] = _select(trace, spec.keep_traces)
     return out
 
@@ -269,7 +272,8 @@ class SweepResult:
     @property
     def columns(self) -> list[str]:
         extra = ["sample"] if any("sample" in r for r in self.rows) else []
-        return ["run", *extra, *self.parameters, *self.metrics, "status", "error", "wall_time"]
+        return ["run", *extra, *self.parameters, *self.metrics, "status", "error", "wall_time",
+                "cpu_time"]
 
     def __len__(self):
         return len(self.rows)
@@ -333,8 +337,12 @@ def _cell(value):
 # -- the sweep --------------------------------------------------------------------------------
 def sweep(scenario=DEFAULT_SCENARIO, *, grid: Optional[dict] = None,
           samples: Optional[dict] = None, n_samples: Optional[int] = None,
-          seed: Optional[int] = None, fixed: Optional[dict] = None,
-          simulate: Optional[dict] = None, transient: float = TRANSIENT,
+          seed: Optional[int] = None, points: Optional[Sequence[dict]] = None,
+          fixed: Optional[dict] = None, start_time: Optional[float] = None,
+          stop_time: Optional[float] = None, step: Optional[float] = None,
+          output_interval: Optional[float] = None, record: Optional[Sequence[str]] = None,
+          engine: Optional[str] = None, simulate: Optional[dict] = None,
+          transient: float = TRANSIENT,
           tau_limit: Optional[float] = None, metrics: Optional[Callable] = None,
           keep_traces: Union[bool, Sequence[str]] = False, executor: str = "dask",
           scheduler=None, n_workers: Optional[int] = None, batch_size: Optional[int] = None,
@@ -345,39 +353,53 @@ def sweep(scenario=DEFAULT_SCENARIO, *, grid: Optional[dict] = None,
         picklable callable (workers must be able to import what it refers to).
     grid: ``{name: values}``, cartesian product. samples: ``{name: Uniform|Normal|Choice}``,
         ``n_samples`` draws reproducible from ``seed`` (a fresh seed is drawn and stored in the
-        result if None). With both, every grid point runs every sample (common random numbers).
+        result if None). points: explicit parameter sets instead of samples (e.g. one
+        :func:`draw_samples` applied under other names). With a grid, every grid point runs
+        every sample or point (common random numbers).
     fixed: ``{name: value}`` for every run. Names: see the module docstring.
-    simulate: ``System.simulate`` keywords over :data:`DEFAULT_SIMULATE`.
+    start_time, stop_time, step [s], output_interval [s], record, engine: ``System.simulate``
+        settings of every run (None: :data:`DEFAULT_SIMULATE`); ``simulate``: any other
+        ``System.simulate`` keywords (e.g. ``order``), as a dict.
     transient [s], tau_limit [N.m]: passed to :func:`~cosim.metrics.summarize`; or give
         ``metrics``, a picklable ``result -> dict``.
     keep_traces: False, True (everything recorded) or a list of signals to keep per run.
     executor: 'dask' (``scheduler`` None: a LocalCluster of ``n_workers`` processes, default
         one per CPU; an address 'tcp://host:8786' or a ``distributed.Client``: that cluster) or
         'serial' (this process, no Dask: for debugging).
-    batch_size: runs per Dask task (default: about four tasks per worker).
+    batch_size: runs per Dask task (default: about eight tasks per worker).
     """
     if executor not in ("dask", "serial"):
         raise ValueError(f"executor must be 'dask' or 'serial', got {executor!r}")
+    if n_workers is not None and (not isinstance(n_workers, int) or n_workers < 1):
+        raise ValueError(f"n_workers must be a positive integer, got {n_workers!r}")
     grid, samples, fixed = dict(grid or {}), dict(samples or {}), dict(fixed or {})
-    _check_disjoint(grid=grid, samples=samples, fixed=fixed)
     if samples and n_samples is None:
         raise ValueError("samples given without n_samples (how many draws?)")
     if n_samples is not None and not samples:
         raise ValueError("n_samples given without samples (which distributions?)")
+    if points is not None and samples:
+        raise ValueError("give samples or points, not both")
     if seed is None and samples:
         seed = int(np.random.SeedSequence().generate_state(1)[0])
-    points = grid_points(grid) if grid else [{}]
-    draws = draw_samples(samples, n_samples, seed) if samples else None
+    draws = draw_samples(samples, n_samples, seed) if samples else _check_points(points)
+    drawn = list(samples) or [n for n in dict.fromkeys(k for d in draws or [] for k in d)]
+    _check_disjoint(grid=grid, samples=drawn, fixed=fixed)
     runs = []
-    for point in points:
+    for point in (grid_points(grid) if grid else [{}]):
         for s, draw in enumerate(draws or [None]):
-            values = dict(point) if draw is None else {"sample": s, **point, **draw}
-            runs.append(values)
-    for name in list(grid) + list(samples) + list(fixed):
+            runs.append(dict(point) if draw is None else {"sample": s, **point, **draw})
+    for name in list(grid) + drawn + list(fixed):
         split_parameters({name: 0.0})  # a malformed name is a usage error: fail now, not N times
     if check_names:
-        _check_names(scenario, fixed, list(grid) + list(samples))
-    sim = {**DEFAULT_SIMULATE, **(simulate or {})}
+        _check_names(scenario, fixed, list(grid) + drawn)
+    direct = dict(start_time=start_time, stop_time=stop_time, step=step,
+                  output_interval=output_interval, record=record, engine=engine)
+    direct = {k: v for k, v in direct.items() if v is not None}
+    both = sorted(set(direct) & set(simulate or {}))
+    if both:
+        raise ValueError(f"{', '.join(both)} given both as keyword and in simulate=")
+    sim = {**DEFAULT_SIMULATE, **(simulate or {}), **direct}
+    keep_traces = _check_keep(keep_traces, sim.get("record"))
     if metrics is None:
         metrics = functools.partial(summarize, transient=transient, tau_limit=tau_limit)
     spec = RunSpec(scenario, fixed, sim, metrics, keep_traces)
@@ -401,12 +423,35 @@ def sweep(scenario=DEFAULT_SCENARIO, *, grid: Optional[dict] = None,
     for o in outcomes:
         row = {"run": o["run"], **runs[o["run"]]}
         row.update({name: o["metrics"].get(name, math.nan) for name in metric_names})
-        row.update(status=o["status"], error=o["error"], wall_time=o["wall_time"])
+        row.update(status=o["status"], error=o["error"], wall_time=o["wall_time"],
+                   cpu_time=o["cpu_time"])
         rows.append(row)
         if o["trace"] is not None:
             traces[o["run"]] = o["trace"]
-    return SweepResult(rows, list(grid) + list(samples), metric_names, fixed, traces,
+    return SweepResult(rows, list(grid) + drawn, metric_names, fixed, traces,
                        seed if samples else None, executor, workers, elapsed)
+
+
+def _check_keep(keep, record):
+    if isinstance(keep, bool) or keep is None:
+        return bool(keep)
+    keep = [keep] if isinstance(keep, str) else list(keep)
+    if record is not None:
+        recorded = {r.split("[")[0] for r in record} | set(record)
+        missing = [k for k in keep if k not in recorded]
+        if missing:
+            raise ValueError(f"keep_traces: {', '.join(missing)} not recorded; recorded: "
+                             f"{', '.join(record)}")
+    return keep
+
+
+def _check_points(points):
+    if points is None:
+        return None
+    points = [dict(p) if isinstance(p, dict) else p for p in points]
+    if not points or not all(isinstance(p, dict) for p in points):
+        raise ValueError("points must be a non-empty list of {name: value} dicts")
+    return [{k: _plain(v) for k, v in p.items()} for p in points]
 
 
 def _check_disjoint(**groups):
@@ -419,14 +464,16 @@ def _check_disjoint(**groups):
 
 
 def _check_names(scenario, fixed, varied):
-    """Catch typos in component.parameter names before launching N runs that would all fail.
+    """Catch a scenario that cannot be imported, or typos in component.parameter names,
+    before launching N runs that would all fail the same way.
 
     Builds the scenario once with the fixed builder keywords; if that build itself fails (it
-    may need a swept keyword), the check is skipped and the runs report their own errors."""
-    builder_kwargs, _ = split_parameters({k: v for k, v in fixed.items()})
+    may need a swept keyword), the name check is skipped and the runs report their own errors."""
+    builder = resolve_scenario(scenario)
+    builder_kwargs, _ = split_parameters(fixed)
     _, components = split_parameters({name: 0.0 for name in varied + list(fixed)})
     try:
-        system = resolve_scenario(scenario)(**builder_kwargs)
+        system = builder(**builder_kwargs)
     except Exception:
         return
     for component, params in components.items():
@@ -442,13 +489,22 @@ def _check_names(scenario, fixed, varied):
 
 # -- executors --------------------------------------------------------------------------------
 def make_batches(indexed: list, batch_size: Optional[int], workers: int) -> list[list]:
-    """Split runs into batches; default size: about four batches per worker (balance against
-    stragglers while keeping the per-task overhead negligible next to the simulations)."""
+    """Split runs into batches; default: about eight batches per worker, enough to balance
+    uneven runs and to move the progress bar, few enough that the per-task cost (~ms, see
+    docs/benchmarks.md) stays negligible next to the simulations (~0.2 s per simulated s)."""
     if batch_size is None:
-        batch_size = max(1, math.ceil(len(indexed) / (4 * max(1, workers))))
+        batch_size = max(1, math.ceil(len(indexed) / (8 * max(1, workers))))
     if not isinstance(batch_size, int) or batch_size < 1:
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     return [indexed[i:i + batch_size] for i in range(0, len(indexed), batch_size)]
+
+
+def _usable_cpus() -> int:
+    """CPUs this process may run on (the affinity mask, e.g. in a container), else the count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def _progress_bar(total: int, enabled: bool, desc: str):
@@ -470,7 +526,7 @@ def _run_dask(spec, indexed, scheduler, n_workers, batch_size, progress):
 
     cluster = None
     if scheduler is None:
-        n = n_workers or os.cpu_count() or 1
+        n = n_workers or _usable_cpus()
         # one thread per worker process: the runs are pure-Python CPU work (the GIL)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
@@ -499,7 +555,8 @@ def _run_dask(spec, indexed, scheduler, n_workers, batch_size, progress):
                     # fail, the other batches carry on
                     text = f"batch failed on the cluster: {type(err).__name__}: {err}"
                     outcomes.extend({"run": i, "metrics": {}, "status": "failed", "error": text,
-                                     "wall_time": math.nan, "trace": None} for i, _ in batch)
+                                     "wall_time": math.nan, "cpu_time": math.nan,
+                                     "trace": None} for i, _ in batch)
                 bar.update(len(batch))
     finally:
         if client is not scheduler:

@@ -113,12 +113,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: nproc)")
-    p.add_argument("--batch-size", type=int, help="runs per Dask task (default: ~4 tasks/worker)")
+    p.add_argument("--batch-size", type=int, help="runs per Dask task (default: ~8 tasks/worker)")
     p.add_argument("--keep-traces", action="store_true", help="write each run's signals as CSV")
     p.add_argument("--x", metavar="NAME", help="x axis of the figures (default: first varied)")
     p.add_argument("--out", default="sweep_out", help="output folder (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(handler=run)
     return p
 
 
@@ -138,8 +138,8 @@ def run(args) -> int:
     out = Path(args.out)
     result = sweep(args.scenario, grid=grid, samples=samples,
                    n_samples=args.samples if samples else None, seed=args.seed, fixed=fixed,
-                   simulate=dict(stop_time=args.stop_time, step=args.step,
-                                 output_interval=args.output_interval, engine=args.engine),
+                   stop_time=args.stop_time, step=args.step,
+                   output_interval=args.output_interval, engine=args.engine,
                    transient=args.transient, tau_limit=args.tau_limit,
                    keep_traces=args.keep_traces,
                    executor="serial" if args.serial else "dask", scheduler=args.scheduler,
@@ -176,15 +176,3 @@ def run(args) -> int:
     print(f"table: {csv_path}" + (f"; figures: {', '.join(str(f) for f in figures)}"
                                   if figures else ""))
     return 1 if len(result.failed) == len(result) else 0
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry (``python -m cosim.sweep_cli ...``) until ``cosim`` wires it in."""
-    parser = argparse.ArgumentParser(prog="cosim")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,191 @@
+"""``cosim run FILE`` and ``cosim info FILE``: the command line for system files and FMUs.
+
+``add_parsers(subparsers)`` (called by :func:`cosim.cli.build_parser` after its own ``run``)
+widens ``run`` so that SYSTEM is a built-in scenario, an .ssp file (or a directory holding
+SystemStructure.ssd, or an .ssd file) or a single FMU, adds ``--start``, and adds ``info``.
+The scenario keeps its behaviour and defaults exactly; for files, start, stop, step and
+output interval default to the file's default experiment. Files write ``--out/results.csv``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+#: options of the built-in scenario only: dest -> option string
+SCENARIO_ONLY = {"preset": "--preset", "brush_force": "--brush-force",
+                 "tracker_ignores_load": "--tracker-ignores-load", "load_sweep": "--load-sweep",
+                 "sweep_stop": "--sweep-stop"}
+#: timing options whose defaults stay the scenario's but come from the file for files
+TIMING = ("stop", "step", "output_interval")
+
+
+class UsageError(ValueError):
+    """A command-line argument is wrong; the message names it."""
+
+
+def add_parsers(subparsers) -> None:
+    """Extend the lead's ``run`` sub-command to files and add ``info``."""
+    run = subparsers.choices.get("run")
+    if run is None:
+        raise RuntimeError("cosim.cli_tools.add_parsers must be called after 'run' exists")
+    _extend_run(run)
+    for choice in subparsers._choices_actions:  # the one-line help in `cosim --help`
+        if choice.dest == "run":
+            choice.help = "run the scenario, an SSP system or an FMU; write results"
+    _add_info(subparsers)
+
+
+def _action(parser, dest):
+    return next(a for a in parser._actions if a.dest == dest)
+
+
+def _extend_run(p: argparse.ArgumentParser) -> None:
+    from .cli import SCENARIOS
+    system = _action(p, "system")
+    system.choices = None
+    system.metavar = "SYSTEM"
+    system.help = (f"what to run: a built-in scenario ({', '.join(SCENARIOS)}), an .ssp file "
+                   f"(or a directory with SystemStructure.ssd, or an .ssd file) or an .fmu file")
+    p.description = ("Run the paper's duct-cleaning scenario end to end, or simulate an SSP "
+                     "system or a single FMU and write OUT/results.csv.")
+    scenario_defaults = {}
+    for dest in TIMING:
+        action = _action(p, dest)
+        scenario_defaults[dest] = action.default
+        action.default = None
+        action.help = (f"{action.help} (default: {scenario_defaults[dest]:g} for the scenario, "
+                       f"the file's default experiment otherwise)")
+    p.add_argument("--start", type=float, default=None,
+                   help="start time [s] of a file run (default: the file's, else 0)")
+    engine = _action(p, "engine")
+    engine.help = "master engine of the scenario (files run with 'cosim')"
+    p.set_defaults(handler=_dispatch(p._defaults["handler"], scenario_defaults,
+                                     {d: p._defaults.get(d, _action(p, d).default)
+                                      for d in list(SCENARIO_ONLY) + ["engine"]}))
+
+
+def _dispatch(scenario_handler, timing_defaults, scenario_defaults):
+    from .cli import SCENARIOS
+
+    def handler(args):
+        if args.system in SCENARIOS:
+            if args.start not in (None, 0.0):
+                raise UsageError(f"--start {args.start:g}: the {args.system} scenario always "
+                                 f"starts at 0 s")
+            for dest, value in timing_defaults.items():
+                if getattr(args, dest) is None:
+                    setattr(args, dest, value)
+            return scenario_handler(args)
+        given = [SCENARIO_ONLY[d] for d in SCENARIO_ONLY
+                 if getattr(args, d) != scenario_defaults[d]]
+        if args.engine != "cosim":
+            given.append(f"--engine {args.engine}")
+        if given:
+            raise UsageError(f"{', '.join(given)}: only for the built-in scenario "
+                             f"({', '.join(SCENARIOS)}), not for the file {args.system}")
+        return run_file(args)
+
+    return handler
+
+
+# -- running a file ------------------------------------------------------------------------------
+def open_system(path):
+    """(System, Experiment) of an .ssp / .ssd / SSP directory or a single .fmu."""
+    from .ssp import Experiment, hold_free_inputs, load_ssp
+    from .system import System
+    path = Path(path)
+    if path.suffix.lower() == ".fmu" and path.is_file():
+        from fmu import load
+        comp = load(path)
+        system = System(comp.name)
+        system.add(comp)
+        hold_free_inputs(system)
+        de = comp.model_description.defaultExperiment
+        ex = Experiment()
+        if de is not None:
+            ex.start_time = float(de.startTime) if de.startTime is not None else 0.0
+            ex.stop_time = float(de.stopTime) if de.stopTime is not None else None
+            ex.step = float(de.stepSize) if de.stepSize is not None else None
+        return system, ex
+    if path.is_dir() or path.suffix.lower() in (".ssp", ".ssd"):
+        system = load_ssp(path)
+        return system, system.default_experiment
+    raise UsageError(f"{path}: unknown file type {path.suffix or '(none)'!r}; SYSTEM must be a "
+                     f"built-in scenario, an .ssp (or .ssd) file or an .fmu file")
+
+
+def timing(args, ex):
+    """(start, stop, step, output interval) [s]: the options, else the file's, else defaults."""
+    start = args.start if args.start is not None else ex.start_time or 0.0
+    stop = args.stop if args.stop is not None else ex.stop_time
+    if stop is None:
+        stop = start + 1.0
+    if not stop > start:
+        raise UsageError(f"--stop {stop:g} s must be after the start time {start:g} s")
+    step = args.step if args.step is not None else ex.step
+    if step is None:
+        step = (stop - start) / 1000.0
+    interval = args.output_interval
+    if interval is None:
+        interval = ex.output_interval
+        if interval is None or not _multiple(interval, step):
+            interval = step
+    elif not _multiple(interval, step):
+        raise UsageError(f"--output-interval {interval:g} s must be a multiple of the step "
+                         f"{step:g} s")
+    return start, stop, step, interval
+
+
+def _multiple(interval, step) -> bool:
+    ratio = interval / step
+    return ratio >= 1 - 1e-9 and math.isclose(ratio, round(ratio), rel_tol=0, abs_tol=1e-9)
+
+
+def run_file(args) -> int:
+    from .results import SimulationError, write_csv
+    path = Path(args.system)
+    if not path.exists():
+        from .cli import SCENARIOS
+        raise UsageError(f"SYSTEM {args.system!r} is neither a built-in scenario "
+                         f"({', '.join(SCENARIOS)}) nor an existing file")
+    system, ex = open_system(path)
+    start, stop, step, interval = timing(args, ex)
+    out = Path(args.out)
+    status = 0
+    try:
+        result = system.simulate(start, stop, step, output_interval=interval)
+    except SimulationError as err:
+        result, status = err.result, 1
+        print(f"cosim run: simulation failed: {err}", file=sys.stderr)
+    csv = write_csv(result, out / "results.csv")
+    print(f"{path}: {len(system.components)} component(s), {len(system.connections)} "
+          f"connection(s); t = {start:g} .. {stop:g} s, step {step:g} s, output every "
+          f"{interval:g} s")
+    print(f"wrote {csv} ({len(result)} rows, {len(result.dtype.names) - 1} signals)")
+    return status
+
+
+# -- info ----------------------------------------------------------------------------------------
+def _add_info(subparsers) -> None:
+    p = subparsers.add_parser(
+        "info", help="show what an FMU or an SSP file contains",
+        description="Show the ports (with units and start values), parameters and default "
+                    "experiment of an FMU, or the components, connectors, parameter bindings, "
+                    "connections and default experiment of an SSP file. No binary is loaded.")
+    p.add_argument("file", metavar="FILE",
+                   help="an .fmu, an .ssp, a directory with SystemStructure.ssd, or an .ssd")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(handler=_info)
+
+
+def _info(args) -> int:
+    from .info import describe, format_info
+    info = describe(args.file)
+    print(json.dumps(info, indent=2) if args.json else format_info(info))
+    return 0
+
+
+__all__ = ["add_parsers", "open_system", "run_file", "timing", "UsageError"]

@@ -1,0 +1,101 @@
+"""Compiler invocation: generated model + runtime C into a shared library needing only libc/libm."""
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from functools import lru_cache
+from pathlib import Path
+from typing import Optional, Sequence
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+RUNTIME_DIR = PACKAGE_DIR / "runtime"
+INCLUDE_DIR = PACKAGE_DIR / "include"
+
+#: warnings are errors: generated code must compile cleanly with any strict host compiler.
+#: -ffp-contract=off: no fused multiply-add, so results match the Python engines to rounding.
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off",
+          "-fvisibility=hidden")
+
+
+class BuildError(RuntimeError):
+    """The C compiler is missing or failed; the message carries its output."""
+
+
+def find_compiler() -> Optional[str]:
+    """The C compiler to use: $CC, else cc, gcc or clang on PATH; None if there is none."""
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in candidates:
+        path = shutil.which(name.split()[0])
+        if path:
+            return path
+    return None
+
+
+@lru_cache(maxsize=8)
+def compiler_identity(compiler: str) -> str:
+    """First line of ``compiler --version`` (part of the cache key of compiled engines)."""
+    try:
+        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30)
+        return (out.stdout.splitlines() or [""])[0]
+    except (OSError, subprocess.SubprocessError):
+        return compiler
+
+
+def shared_library_suffix() -> str:
+    return {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
+
+
+def fmi_platform(fmi_version: int) -> str:
+    """Name of the binaries/ subfolder for this platform (FMI 2.0: linux64, 3.0: x86_64-linux)."""
+    machine = platform.machine().lower()
+    arch3 = {"amd64": "x86_64", "x86_64": "x86_64", "aarch64": "aarch64", "arm64": "aarch64",
+             "i686": "x86", "i386": "x86"}.get(machine, machine)
+    bits = "64" if sys.maxsize > 2 ** 32 else "32"
+    if fmi_version == 2:
+        system = {"linux": "linux", "darwin": "darwin", "win32": "win"}.get(sys.platform, sys.platform)
+        return system + bits
+    system = {"linux": "linux", "darwin": "darwin", "win32": "windows"}.get(sys.platform, sys.platform)
+    return f"{arch3}-{system}"
+
+
+def compile_shared(sources: Sequence[Path], output: Path, include_dirs: Sequence[Path] = (),
+                   compiler: Optional[str] = None, extra_flags: Sequence[str] = ()) -> Path:
+    """Compile and link ``sources`` into the shared library ``output`` (libc and libm only).
+
+    The library is written next to ``output`` under a temporary name and renamed into place,
+    so concurrent builds of the same library never see a half-written file.
+    """
+    compiler = compiler or find_compiler()
+    if compiler is None:
+        raise BuildError("no C compiler found (set CC, or install cc/gcc/clang)")
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(f".{output.name}.{os.getpid()}.tmp")
+    cmd = [compiler, *CFLAGS, *extra_flags, "-shared",
+           *[f"-I{d}" for d in include_dirs], *[str(s) for s in sources], "-o", str(tmp), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    except (OSError, subprocess.SubprocessError) as err:
+        raise BuildError(f"could not run {compiler}: {err}") from None
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise BuildError(f"{Path(compiler).name} failed (exit {proc.returncode}) building "
+                         f"{output.name}:\n{' '.join(cmd)}\n{proc.stderr.strip()}")
+    os.replace(tmp, output)
+    return output
+
+
+def needed_libraries(library: Path) -> list[str]:
+    """The shared libraries a binary links against (ELF NEEDED entries, via readelf)."""
+    readelf = shutil.which("readelf")
+    if readelf is None:
+        raise BuildError("readelf not found: cannot list the libraries of " + str(library))
+    out = subprocess.run([readelf, "-d", str(library)], capture_output=True, text=True, check=True)
+    libs = []
+    for line in out.stdout.splitlines():
+        if "(NEEDED)" in line and "[" in line:
+            libs.append(line.split("[", 1)[1].split("]", 1)[0])
+    return libs

@@ -1,0 +1,631 @@
+"""C code generation: a System of native blocks fused into one model, from ``block.equations``.
+
+The generated C is the only model code an exported FMU or the compiled engine contains; the
+hand-written runtime (``fmu/runtime``) integrates it. Per component the generator emits, from
+the same SymPy expressions the Python engines lambdify, with ``sympy.cse`` and SymPy's C99
+printer (Piecewise becomes ``?:``, every branch evaluated):
+
+* one output function per evaluation group of the master's schedule
+  (:func:`cosim.schedule.build_schedule`, groups in level order),
+* the state derivatives,
+* the exact output Jacobians C = dg/dx and D = dg/du (for directional derivatives).
+
+The fused functions then follow :class:`cosim.engines.MonolithicEngine`: outputs group by
+group, each component's inputs pulled from its sources (``y * factor * gain + offset``) just
+before each of its groups, fixed inputs written once at setup, and, before the derivatives,
+every stateful component's inputs pulled from the final outputs.
+
+Flat arrays: ``P`` parameters of all components, then fixed-input values, then the solver
+step; ``X`` states of all components; ``U`` inputs; ``Y`` outputs; all in component order.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Optional, Sequence, Union
+
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+
+from blocks.block import Block
+from cosim.component import BlockComponent
+from cosim.schedule import AlgebraicLoopError, build_schedule
+from cosim.system import System, WiringError
+
+#: kinds of variable (the FMI causality) and the flat array each lives in
+PARAMETER, INPUT, OUTPUT, LOCAL, INDEPENDENT = "parameter", "input", "output", "local", "independent"
+ARRAY_CODE = {"T": 0, "P": 1, "U": 2, "Y": 3, "X": 4, "DX": 5}
+CAUSALITY_CODE = {INDEPENDENT: 0, PARAMETER: 1, INPUT: 2, OUTPUT: 3, LOCAL: 4}
+SOLVER_STEP = "solver_step"
+
+
+class ExportError(ValueError):
+    """A system cannot be turned into C / an FMU; the message names the part at fault."""
+
+
+@dataclass
+class Variable:
+    """One scalar model variable; its FMI value reference is its position in the table."""
+
+    name: str
+    causality: str
+    array: str
+    index: int
+    unit: str = ""
+    description: str = ""
+    start: Optional[float] = None
+    min: Optional[float] = None
+    max: Optional[float] = None
+    min_exclusive: bool = False
+    max_exclusive: bool = False
+    #: outputs and derivatives: value references of the exposed inputs they depend on directly
+    dependencies: list[int] = field(default_factory=list)
+    #: outputs and derivatives: value references of the states they depend on directly
+    state_dependencies: list[int] = field(default_factory=list)
+    #: derivatives: value reference of the state
+    derivative_of: Optional[int] = None
+
+
+@dataclass
+class ComponentLayout:
+    name: str
+    block: Block
+    p_off: int
+    x_off: int
+    u_off: int
+    y_off: int
+
+
+class FusedModel:
+    """A System of native blocks (or one Block) laid out for C, with its variable table.
+
+    ``exposed_inputs``: 'component.port' or 'component.port[i]' references of inputs that
+    become model inputs (default: every input element neither connected nor fixed). A fixed
+    input may be exposed: its value becomes the start value. Fixed inputs not exposed become
+    parameters ``component.port[i]``. ``exposed_outputs``: outputs that become model outputs
+    (default: all); the other outputs and all states are local variables.
+    ``model_exchange``: also list the state derivatives ``der(component.state)``.
+    """
+
+    def __init__(self, target: Union[Block, System], exposed_inputs: Optional[Sequence[str]] = None,
+                 exposed_outputs: Optional[Sequence[str]] = None, step: float = 1e-3,
+                 model_exchange: bool = False):
+        if isinstance(target, Block):
+            system = System(target.name)
+            system.add(target)
+        elif isinstance(target, System):
+            system = target
+        else:
+            raise ExportError(f"cannot export {target!r}: expected a Block or a cosim.System")
+        foreign = [n for n, c in system.components.items() if not isinstance(c, BlockComponent)]
+        if foreign:
+            raise ExportError(f"{system.name}: only native blocks can be generated as C; not "
+                              f"native: {', '.join(foreign)}")
+        if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+            raise ExportError(f"{system.name}: solver step must be a positive number of "
+                              f"seconds, got {step!r}")
+        self.system = system
+        self.name = system.name
+        self.step = float(step)
+        try:
+            self.schedule = build_schedule(system.components, system.connections)
+        except AlgebraicLoopError as err:  # the generated code does not iterate loops
+            raise ExportError(f"{system.name}: {err}") from None
+        self.layouts: dict[str, ComponentLayout] = {}
+        np_, nx, nu, ny = 0, 0, 0, 0
+        for cname, comp in system.components.items():
+            b = comp.block
+            self.layouts[cname] = ComponentLayout(cname, b, np_, nx, nu, ny)
+            np_ += len(b.equations.parameters)
+            nx, nu, ny = nx + b.n_states, nu + b.n_inputs, ny + b.n_outputs
+        self.n_block_params, self.NX, self.NU, self.NY = np_, nx, nu, ny
+        self._inputs_of_elements(exposed_inputs)
+        self.NP = self.n_block_params + len(self.fixed) + 1
+        self.p_step = self.NP - 1
+        self.model_exchange = bool(model_exchange)
+        self.variables = self._variable_table(exposed_outputs)
+
+    # -- inputs: connected, fixed or exposed ---------------------------------------------------
+    def _inputs_of_elements(self, exposed):
+        system = self.system
+        self.driver: dict[int, tuple[int, float, float]] = {}  # U index -> (Y index, k, offset)
+        for con in system.connections:
+            src, dst = self.layouts[con.source_ref.component], self.layouts[con.target_ref.component]
+            k = con.factor * con.gain
+            for i in range(con.target_ref.size):
+                self.driver[dst.u_off + con.target_ref.slice.start + i] = (
+                    src.y_off + con.source_ref.slice.start + i, k, con.offset)
+        fixed: dict[int, float] = {}
+        for (cname, _), (ref, values) in system.fixed_inputs.items():
+            for i, v in enumerate(values):
+                fixed[self.layouts[cname].u_off + ref.slice.start + i] = float(v)
+        names = self.input_element_names()
+        if exposed is None:
+            chosen = [j for j in range(self.NU) if j not in self.driver and j not in fixed]
+        else:
+            chosen = []
+            for ref in exposed:
+                try:
+                    pref = system._resolve(ref, "input")
+                except (WiringError, KeyError) as err:
+                    raise ExportError(f"exposed input {ref!r}: {err}") from None
+                for i in range(pref.size):
+                    j = self.layouts[pref.component].u_off + pref.slice.start + i
+                    if j in self.driver:
+                        src = self.driver[j][0]
+                        raise ExportError(f"{system.name}: cannot expose input {names[j]}: it is "
+                                          f"connected to {self.output_element_names()[src]}")
+                    if j not in chosen:
+                        chosen.append(j)
+        self.exposed_u = chosen
+        self.u_start: dict[int, float] = {}
+        for j in chosen:
+            if j in fixed:
+                self.u_start[j] = fixed.pop(j)
+        missing = [names[j] for j in range(self.NU)
+                   if j not in self.driver and j not in fixed and j not in chosen]
+        if missing:
+            raise ExportError(f"{system.name}: inputs neither connected, fixed nor exposed: "
+                              f"{', '.join(missing)} (expose them, connect them or use set_input)")
+        self.fixed = fixed  # U index -> value, stored in P after the block parameters
+        self.fixed_p = {j: self.n_block_params + k for k, j in enumerate(sorted(fixed))}
+
+    def input_element_names(self) -> list[str]:
+        return [f"{c}.{e}" for c, lay in self.layouts.items()
+                for port in lay.block.equations.inputs for e in port.elements]
+
+    def output_element_names(self) -> list[str]:
+        return [f"{c}.{e}" for c, lay in self.layouts.items()
+                for port in lay.block.equations.outputs for e in port.elements]
+
+    def state_element_names(self) -> list[str]:
+        return [f"{c}.{e}" for c, lay in self.layouts.items()
+                for s in lay.block.equations.states for e in s.elements]
+
+    # -- variable table ------------------------------------------------------------------------
+    def _variable_table(self, exposed_outputs):
+        vars_: list[Variable] = [Variable("time", INDEPENDENT, "T", 0, "s", "simulation time")]
+        for cname, lay in self.layouts.items():
+            values = lay.block.parameter_vector
+            for k, par in enumerate(lay.block.equations.parameters):
+                vars_.append(Variable(f"{cname}.{par.name}", PARAMETER, "P", lay.p_off + k,
+                                      par.unit, par.description, float(values[k]), par.min,
+                                      par.max, par.min_exclusive, par.max_exclusive))
+        in_ports = self._element_ports("inputs")
+        for j, pj in sorted(self.fixed_p.items(), key=lambda kv: kv[1]):
+            port, name = in_ports[j]
+            vars_.append(Variable(name, PARAMETER, "P", pj, port.unit,
+                                  f"fixed input: {port.description}", self.fixed[j]))
+        vars_.append(Variable(SOLVER_STEP, PARAMETER, "P", self.p_step, "s",
+                              "fixed internal step of the RK4 solver; a communication step h "
+                              "takes ceil(h/solver_step) equal substeps", self.step, 0.0,
+                              min_exclusive=True))
+        input_vr = {}
+        for j in self.exposed_u:
+            port, name = in_ports[j]
+            lay = self._layout_of("u_off", j)
+            local = j - lay.u_off
+            start = self.u_start.get(j)
+            if start is None:
+                start = float(port.start[local - lay.block.input_slices[port.name].start]) \
+                    if port.start is not None else 0.0
+            input_vr[j] = len(vars_)
+            vars_.append(Variable(name, INPUT, "U", j, port.unit, port.description, start,
+                                  port.min, port.max))
+        out_ports = self._element_ports("outputs")
+        if exposed_outputs is None:
+            exposed_y = list(range(self.NY))
+        else:
+            exposed_y = []
+            for ref in exposed_outputs:
+                try:
+                    pref = self.system._resolve(ref, "output")
+                except (WiringError, KeyError) as err:
+                    raise ExportError(f"exposed output {ref!r}: {err}") from None
+                for i in range(pref.size):
+                    j = self.layouts[pref.component].y_off + pref.slice.start + i
+                    if j not in exposed_y:
+                        exposed_y.append(j)
+        deps, x_deps = self._output_dependencies()
+        first_state_vr = len(vars_) + len(exposed_y) + (self.NY - len(exposed_y))
+        for j in exposed_y:
+            port, name = out_ports[j]
+            vars_.append(Variable(name, OUTPUT, "Y", j, port.unit, port.description,
+                                  dependencies=sorted(input_vr[i] for i in deps[j]),
+                                  state_dependencies=sorted(first_state_vr + i
+                                                            for i in x_deps[j])))
+        shown = set(exposed_y)
+        for j in range(self.NY):
+            if j not in shown:
+                port, name = out_ports[j]
+                vars_.append(Variable(name, LOCAL, "Y", j, port.unit, port.description))
+        assert len(vars_) == first_state_vr
+        state_units = []
+        for cname, lay in self.layouts.items():
+            k = lay.x_off
+            for s in lay.block.equations.states:
+                for e in s.elements:
+                    vars_.append(Variable(f"{cname}.{e}", LOCAL, "X", k, s.unit,
+                                          f"state: {s.description}"))
+                    state_units.append(s.unit)
+                    k += 1
+        if self.model_exchange:
+            d_deps, d_x_deps = self._derivative_dependencies()
+            for k in range(self.NX):
+                state = vars_[first_state_vr + k]
+                vars_.append(Variable(f"der({state.name})", LOCAL, "DX", k,
+                                      _per_second(state_units[k]),
+                                      f"derivative of {state.name}",
+                                      dependencies=sorted(input_vr[i] for i in d_deps[k]),
+                                      state_dependencies=sorted(first_state_vr + i
+                                                                for i in d_x_deps[k]),
+                                      derivative_of=first_state_vr + k))
+        seen = {}
+        for v in vars_:
+            if v.name in seen:
+                raise ExportError(f"{self.name}: variable name {v.name!r} occurs twice "
+                                  f"({seen[v.name]} and {v.causality})")
+            seen[v.name] = v.causality
+        return vars_
+
+    def _layout_of(self, attr, j) -> ComponentLayout:
+        """The component whose slice of U ('u_off') or Y ('y_off') holds flat index j."""
+        for lay in self.layouts.values():
+            size = lay.block.n_inputs if attr == "u_off" else lay.block.n_outputs
+            if getattr(lay, attr) <= j < getattr(lay, attr) + size:
+                return lay
+        raise IndexError(f"{self.name}: no component holds {attr[0].upper()}[{j}]")
+
+    def _element_ports(self, which):
+        out = []
+        for cname, lay in self.layouts.items():
+            ports = lay.block.equations.inputs if which == "inputs" else lay.block.equations.outputs
+            for port in ports:
+                for e in port.elements:
+                    out.append((port, f"{cname}.{e}"))
+        return out
+
+    def _direct(self, lay, expr):
+        """Flat (U, X) indices of the inputs and states of ``lay`` that ``expr`` contains."""
+        eq = lay.block.equations
+        u_index = {s: lay.u_off + i for i, s in enumerate(eq.input_symbols)}
+        x_index = {s: lay.x_off + i for i, s in enumerate(eq.state_symbols)}
+        free = expr.free_symbols
+        return {u_index[s] for s in free if s in u_index}, {x_index[s] for s in free if s in x_index}
+
+    def _through_inputs(self, u_direct, memo):
+        """Exposed inputs and states reached from flat input indices through connections."""
+        exposed, u_deps, x_deps = set(self.exposed_u), set(), set()
+        for ui in u_direct:
+            if ui in exposed:
+                u_deps.add(ui)
+            elif ui in self.driver:
+                du, dx = self._of_output(self.driver[ui][0], memo)
+                u_deps |= du
+                x_deps |= dx
+        return u_deps, x_deps
+
+    def _of_output(self, j, memo):
+        if j not in memo:
+            memo[j] = (set(), set())  # no loops here (the schedule rejected them)
+            lay = self._layout_of("y_off", j)
+            u_direct, x_direct = self._direct(lay, lay.block.equations.output_exprs[j - lay.y_off])
+            u_deps, x_deps = self._through_inputs(u_direct, memo)
+            memo[j] = (u_deps, x_deps | x_direct)
+        return memo[j]
+
+    def _output_dependencies(self):
+        """For each Y element: the exposed U elements and the X elements it depends on
+        directly (feedthrough through connections; structural, from the expressions)."""
+        memo: dict = {}
+        pairs = [self._of_output(j, memo) for j in range(self.NY)]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+
+    def _derivative_dependencies(self):
+        memo: dict = {}
+        u_out, x_out = [], []
+        for lay in self.layouts.values():
+            for expr in lay.block.equations.derivative_exprs:
+                u_direct, x_direct = self._direct(lay, expr)
+                u_deps, x_deps = self._through_inputs(u_direct, memo)
+                u_out.append(u_deps)
+                x_out.append(x_deps | x_direct)
+        return u_out, x_out
+
+    # -- C source ------------------------------------------------------------------------------
+    def sources(self, values: bool = True) -> dict[str, str]:
+        """Generated files: sk_model.h, sk_model.c (equations and structure) and
+        sk_start_values.c (start values of parameters and inputs; zeros if not ``values``,
+        for the compiled engine, which passes values at run time and so never rebuilds when
+        they change)."""
+        return {"sk_model.h": self._header(), "sk_model.c": self._source(),
+                "sk_start_values.c": self._value_tables(values)}
+
+    def _header(self) -> str:
+        ncd = max([lay.block.n_outputs * max(lay.block.n_states, lay.block.n_inputs, 1)
+                   for lay in self.layouts.values()] or [1])
+        return "\n".join([
+            "/* Generated by skidsteer-cosim fmu.codegen from the blocks' symbolic equations."
+            " Do not edit. */",
+            "#ifndef SK_MODEL_H", "#define SK_MODEL_H",
+            f'#define SK_MODEL_NAME "{self.name}"',
+            f"#define SK_NP {self.NP}", f"#define SK_NX {self.NX}", f"#define SK_NU {self.NU}",
+            f"#define SK_NY {self.NY}", f"#define SK_NVARS {len(self.variables)}",
+            f"#define SK_P_STEP {self.p_step}", f"#define SK_NCD {ncd}",
+            f"#define SK_MODEL_EXCHANGE {int(self.model_exchange)}",
+            "#endif", ""])
+
+    def _source(self) -> str:
+        parts = [_PREAMBLE]
+        comp_index = {c: i for i, c in enumerate(self.layouts)}
+        groups_of: dict[str, list] = {c: [] for c in self.layouts}
+        for g in self.schedule.groups:
+            groups_of[g.component].append(g)
+        group_fn = {}
+        for cname, lay in self.layouts.items():
+            ci = comp_index[cname]
+            code = _block_code(lay.block, tuple(tuple(g.outputs) for g in groups_of[cname]))
+            parts.append(f"/* ---- component {cname}: {type(lay.block).__name__} ---- */")
+            parts.append(code.replace("@", f"c{ci}_"))
+            for k, g in enumerate(groups_of[cname]):
+                group_fn[id(g)] = f"c{ci}_out{k}"
+        parts.append(self._fused(group_fn, comp_index))
+        parts.append(self._tables())
+        return "\n".join(parts)
+
+    def _args(self, lay, x="X", u="U", p="P", y="Y"):
+        return f"{x} + {lay.x_off}, {u} + {lay.u_off}, {p} + {lay.p_off}, {y} + {lay.y_off}"
+
+    def _pull(self, cname, what="U", src="Y", offsets=True) -> list[str]:
+        lay = self.layouts[cname]
+        lines = []
+        for j in range(lay.u_off, lay.u_off + lay.block.n_inputs):
+            if j in self.driver:
+                yi, k, off = self.driver[j]
+                rhs = f"{src}[{yi}] * {_c_float(k)}"
+                lines.append(f"    {what}[{j}] = {rhs} + {_c_float(off)};" if offsets
+                             else f"    {what}[{j}] = {rhs};")
+        return lines
+
+    def _fused(self, group_fn, comp_index) -> str:
+        L = ["/* ---- fused system ---- */",
+             "void sk_eval_outputs(double t, const double *X, double *U, double *Y, const double *P)",
+             "{"]
+        for g in self.schedule.groups:
+            lay = self.layouts[g.component]
+            L.append(f"    /* {g.component}: {', '.join(g.outputs)} */")
+            L += self._pull(g.component)
+            L.append(f"    {group_fn[id(g)]}(t, {self._args(lay)});")
+        L += ["    (void)t; (void)X; (void)U; (void)Y; (void)P;", "}", "",
+              "void sk_pull_state_inputs(double *U, const double *Y)", "{"]
+        for cname, lay in self.layouts.items():
+            if lay.block.n_states:
+                L += self._pull(cname)
+        L += ["    (void)U; (void)Y;", "}", "",
+              "void sk_state_derivatives(double t, const double *X, const double *U, "
+              "const double *P, double *DX)", "{"]
+        for cname, lay in self.layouts.items():
+            if lay.block.n_states:
+                L.append(f"    c{comp_index[cname]}_deriv(t, X + {lay.x_off}, U + {lay.u_off}, "
+                         f"P + {lay.p_off}, DX + {lay.x_off});")
+        L += ["    (void)t; (void)X; (void)U; (void)P; (void)DX;", "}", "",
+              "void sk_start(const double *P, double *X, double *U)", "{"]
+        for cname, lay in self.layouts.items():
+            index = {p.name: k for k, p in enumerate(lay.block.equations.parameters)}
+            k = lay.x_off
+            for s in lay.block.equations.states:
+                for e in s.elements:
+                    pname = e.replace("[", "_").replace("]", "") + "_start"
+                    L.append(f"    X[{k}] = P[{lay.p_off + index[pname]}];")
+                    k += 1
+        for j, pj in sorted(self.fixed_p.items()):
+            L.append(f"    U[{j}] = P[{pj}];")
+        L += ["    (void)P; (void)X; (void)U;", "}", ""]
+        # Directional derivatives: forward propagation through the schedule, exact per block.
+        L += ["void sk_directional(double t, const double *X, double *U, const double *P,",
+              "                    const double *Y, const double *dX, double *dU, double *dY,",
+              "                    double *C, double *D)", "{"]
+        for g in self.schedule.groups:
+            lay = self.layouts[g.component]
+            b = lay.block
+            ci = comp_index[g.component]
+            L += self._pull(g.component)
+            L += self._pull(g.component, "dU", "dY", offsets=False)
+            L.append(f"    c{ci}_jac(t, {self._args(lay)}, C, D);")
+            rows = [i for o in g.outputs for i in range(b.output_slices[o].start,
+                                                        b.output_slices[o].stop)]
+            L.append(f"    {{ static const int rows[{len(rows)}] = {{{', '.join(map(str, rows))}}};")
+            L.append(f"      for (int r = 0; r < {len(rows)}; r++) {{ double s = 0.0; int i = rows[r];")
+            if b.n_states:
+                L.append(f"        for (int c = 0; c < {b.n_states}; c++) s += C[i * {b.n_states} + c]"
+                         f" * dX[{lay.x_off} + c];")
+            if b.n_inputs:
+                L.append(f"        for (int c = 0; c < {b.n_inputs}; c++) s += D[i * {b.n_inputs} + c]"
+                         f" * dU[{lay.u_off} + c];")
+            L.append(f"        dY[{lay.y_off} + i] = s; }} }}")
+        L += ["    (void)t; (void)X; (void)U; (void)P; (void)Y; (void)dX; (void)dU; (void)dY;",
+              "    (void)C; (void)D;", "}", ""]
+        return "\n".join(L)
+
+    def _value_tables(self, values: bool) -> str:
+        p_default, u_default = [0.0] * self.NP, [0.0] * self.NU
+        if values:
+            for v in self.variables:
+                if v.array == "P":
+                    p_default[v.index] = v.start
+                elif v.array == "U":
+                    u_default[v.index] = v.start
+            for cname, lay in self.layouts.items():  # connected inputs start at the port start
+                for port in lay.block.equations.inputs:
+                    if port.start is not None:
+                        for k, val in enumerate(port.start):
+                            j = lay.u_off + lay.block.input_slices[port.name].start + k
+                            if j not in self.exposed_u:
+                                u_default[j] = float(val)
+        return "\n".join([
+            "/* Generated by skidsteer-cosim fmu.codegen: start values. Do not edit. */",
+            '#include "sk_runtime.h"',
+            _c_array("double", "sk_p_default", map(_c_float, p_default), self.NP),
+            _c_array("double", "sk_u_default", map(_c_float, u_default), self.NU), ""])
+
+    def _tables(self) -> str:
+        p_min, p_max, p_flags = ["-HUGE_VAL"] * self.NP, ["HUGE_VAL"] * self.NP, [0] * self.NP
+        for v in self.variables:
+            if v.array == "P":
+                if v.min is not None:
+                    p_min[v.index] = _c_float(v.min)
+                if v.max is not None:
+                    p_max[v.index] = _c_float(v.max)
+                p_flags[v.index] = int(v.min_exclusive) | 2 * int(v.max_exclusive)
+        y_vr, x_vr = [0] * max(self.NY, 1), [0] * max(self.NX, 1)
+        for vr, v in enumerate(self.variables):
+            if v.array == "Y":
+                y_vr[v.index] = vr
+            elif v.array == "X":
+                x_vr[v.index] = vr
+        nominal = [_c_float(s.nominal or 1.0) for lay in self.layouts.values()
+                   for s in lay.block.equations.states for _ in s.elements]
+        arr = _c_array
+        names = ",\n    ".join(_c_string(v.name) for v in self.variables)
+        return "\n".join([
+            "/* ---- tables ---- */",
+            arr("double", "sk_p_min", p_min, self.NP),
+            arr("double", "sk_p_max", p_max, self.NP),
+            arr("int", "sk_p_flags", p_flags, self.NP),
+            arr("int", "sk_var_array", (ARRAY_CODE[v.array] for v in self.variables),
+                len(self.variables)),
+            arr("int", "sk_var_index", (v.index for v in self.variables), len(self.variables)),
+            arr("int", "sk_var_causality", (CAUSALITY_CODE[v.causality] for v in self.variables),
+                len(self.variables)),
+            arr("int", "sk_y_vr", y_vr, self.NY), arr("int", "sk_x_vr", x_vr, self.NX),
+            arr("double", "sk_x_nominal", nominal, self.NX),
+            f"const char *const sk_var_name[{len(self.variables)}] = {{\n    {names}\n}};", ""])
+
+
+# ---- per-block code (cached per block structure: identical blocks share the text) ------------
+
+_PREAMBLE = """/* Generated by skidsteer-cosim fmu.codegen from the blocks' symbolic equations
+   (Block.declare in the blocks package). Do not edit: re-export instead. */
+#include <math.h>
+#include "sk_runtime.h"
+""" + "\n".join(f"#ifndef {name}\n#define {name} {value}\n#endif" for name, value in [
+    ("M_E", "2.718281828459045235360287"), ("M_LOG2E", "1.442695040888963407359925"),
+    ("M_LOG10E", "0.434294481903251827651129"), ("M_LN2", "0.693147180559945309417232"),
+    ("M_LN10", "2.302585092994045684017991"), ("M_PI", "3.141592653589793238462643"),
+    ("M_PI_2", "1.570796326794896619231322"), ("M_PI_4", "0.785398163397448309615661"),
+    ("M_1_PI", "0.318309886183790671537767"), ("M_2_PI", "0.636619772367581343075535"),
+    ("M_2_SQRTPI", "1.128379167095512573896159"), ("M_SQRT2", "1.414213562373095048801689"),
+    ("M_SQRT1_2", "0.707106781186547524400844")]) + "\n"
+
+
+class _Printer(C99CodePrinter):
+    """SymPy's C99 printer with block symbols mapped to array elements."""
+
+    def __init__(self, names: dict):
+        super().__init__()
+        self._names = names
+
+    def _print_Symbol(self, expr):
+        if expr in self._names:
+            return self._names[expr]
+        return super()._print_Symbol(expr)
+
+    def _print_Piecewise(self, expr):
+        """Nested ``?:`` on one line (SymPy's own spreads each branch over lines)."""
+        if expr.args[-1].cond != sp.true:
+            raise ExportError(f"Piecewise without a default (True) branch cannot be written "
+                              f"as C: {expr}")
+        text = self._print(expr.args[-1].expr)
+        for e, c in reversed(expr.args[:-1]):
+            text = f"(({self._print(c)}) ? ({self._print(e)}) : ({text}))"
+        return text
+
+
+def _function(name: str, exprs: Sequence[sp.Expr], targets: Sequence[str], names: dict,
+              signature: str) -> str:
+    temps, reduced = sp.cse(list(exprs), symbols=sp.numbered_symbols("w"))
+    printer = _Printer(names)
+    lines = [f"static void {name}({signature})", "{"]
+    for sym, expr in temps:
+        lines.append(f"    const double {sym} = {printer.doprint(expr)};")
+    for target, expr in zip(targets, reduced):
+        lines.append(f"    {target} = {printer.doprint(expr)};")
+    lines.append("    (void)t; (void)x; (void)u; (void)p;")
+    lines.append("}")
+    return "\n".join(lines)
+
+
+@lru_cache(maxsize=64)
+def _block_code_cached(key, groups) -> str:
+    block = _BLOCKS[key]
+    eq = block.equations
+    names = {eq.time: "t"}
+    for arr, syms in (("x", eq.state_symbols), ("u", eq.input_symbols), ("p", eq.parameter_symbols)):
+        for i, s in enumerate(syms):
+            names[s] = f"{arr}[{i}]"
+    sig_y = "double t, const double *x, const double *u, const double *p, double *y"
+    out = []
+    for k, outputs in enumerate(groups):
+        idx = [i for o in outputs for i in range(block.output_slices[o].start,
+                                                 block.output_slices[o].stop)]
+        out.append(_function(f"@out{k}", [eq.output_exprs[i] for i in idx],
+                             [f"y[{i}]" for i in idx], names, sig_y))
+    if eq.state_symbols:
+        out.append(_function("@deriv", eq.derivative_exprs,
+                             [f"dx[{i}]" for i in range(len(eq.state_symbols))], names,
+                             "double t, const double *x, const double *u, const double *p, "
+                             "double *dx"))
+    g = sp.Matrix(eq.output_exprs)
+    exprs, targets = [], []
+    for arr, syms in (("C", eq.state_symbols), ("D", eq.input_symbols)):
+        if syms and eq.output_exprs:
+            J = g.jacobian(sp.Matrix(syms))
+            for r in range(J.shape[0]):
+                for c in range(J.shape[1]):
+                    exprs.append(J[r, c])
+                    targets.append(f"{arr}[{r * len(syms) + c}]")
+    body = _function("@jac", exprs, targets, names,
+                     "double t, const double *x, const double *u, const double *p, "
+                     "const double *y, double *C, double *D")
+    body = body.replace("    (void)t; (void)x; (void)u; (void)p;",
+                        "    (void)t; (void)x; (void)u; (void)p; (void)y; (void)C; (void)D;")
+    out.append(body)
+    return "\n\n".join(out) + "\n"
+
+
+_BLOCKS: dict = {}
+
+
+def _block_code(block: Block, groups: tuple) -> str:
+    """C functions of one block, named '@out<k>', '@deriv', '@jac' ('@' becomes the prefix)."""
+    key = (type(block), block.structure())
+    _BLOCKS.setdefault(key, block)
+    return _block_code_cached(key, groups)
+
+
+def _per_second(unit: str) -> str:
+    """The unit of a time derivative, in Modelica syntax ('m' -> 'm/s', 'm/s' -> 'm/s.s')."""
+    if unit in ("", "1"):
+        return "1/s"
+    return f"{unit}.s" if "/" in unit else f"{unit}/s"
+
+
+def _c_array(ctype: str, name: str, values, n: int) -> str:
+    values = list(values) or ["0"]
+    body = ",\n    ".join(", ".join(str(x) for x in values[i:i + 6])
+                          for i in range(0, len(values), 6))
+    return f"const {ctype} {name}[{max(n, 1)}] = {{\n    {body}\n}};"
+
+
+def _c_float(value: float) -> str:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ExportError(f"cannot write non-finite constant {value!r} into C")
+    text = repr(value)
+    return text if re.search(r"[.eE]", text) else text + ".0"
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'

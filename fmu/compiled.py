@@ -1,0 +1,238 @@
+"""The 'compiled' engine: a System's monolithic equations as generated C, run in-process.
+
+The generated model (:mod:`fmu.codegen`) and the runtime are compiled once per distinct
+source text and cached on disk under a hash of the sources, the flags and the compiler
+(``$SKIDSTEER_CACHE``, default ``~/.cache/skidsteer-cosim/compiled``), then loaded with
+ctypes. Parameters and fixed inputs are passed at run time, so changing them never rebuilds.
+The run loop, the non-finite checks and the recording are in C; the result is the same
+structured array as the Python engines, equal to ``engine='monolithic'`` to rounding.
+Without a C compiler the engine falls back to the Python monolithic engine and logs why.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from cosim.clock import Clock
+from cosim.engines import Engine, MonolithicEngine
+from cosim.results import NonFiniteError, SimulationError
+
+from . import build
+from .codegen import ARRAY_CODE, ExportError, FusedModel
+
+log = logging.getLogger(__name__)
+
+_RUNTIME_SOURCES = ("sk_runtime.c", "sk_engine.c")
+_LOADED: dict[str, ctypes.CDLL] = {}
+_LOCK = threading.Lock()
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("SKIDSTEER_CACHE") or
+                Path.home() / ".cache" / "skidsteer-cosim") / "compiled"
+
+
+def build_library(model: FusedModel, compiler: str) -> ctypes.CDLL:
+    """Compile (or reuse) the engine library of ``model``; loaded once per process."""
+    sources = model.sources(values=False)  # values are passed at run time
+    h = hashlib.sha256()
+    for name in sorted(sources):
+        h.update(name.encode() + b"\0" + sources[name].encode() + b"\0")
+    for name in ("sk_runtime.h", *_RUNTIME_SOURCES):
+        h.update((build.RUNTIME_DIR / name).read_bytes())
+    h.update(" ".join(build.CFLAGS).encode() + build.compiler_identity(compiler).encode())
+    key = h.hexdigest()[:24]
+    with _LOCK:
+        if key in _LOADED:
+            return _LOADED[key]
+        folder = cache_dir() / key
+        lib_path = folder / ("engine" + build.shared_library_suffix())
+        if not lib_path.exists():
+            # build in a private folder, then rename into place: other processes (sweep
+            # workers) building the same key never read half-written files
+            work = Path(tempfile.mkdtemp(prefix=".build-", dir=_mkdir(folder)))
+            try:
+                for name, text in sources.items():
+                    (work / name).write_text(text)
+                built = build.compile_shared(
+                    [work / "sk_model.c", work / "sk_start_values.c",
+                     *[build.RUNTIME_DIR / s for s in _RUNTIME_SOURCES]],
+                    work / lib_path.name, [work, build.RUNTIME_DIR], compiler)
+                for name in sources:
+                    os.replace(work / name, folder / name)
+                os.replace(built, lib_path)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+            log.info("compiled %s into %s", model.name, lib_path)
+        lib = ctypes.CDLL(str(lib_path))
+        _declare(lib)
+        sizes = (ctypes.c_int * 5)()
+        lib.sk_engine_sizes(sizes)
+        expected = [model.NP, model.NX, model.NU, model.NY, len(model.variables)]
+        if list(sizes) != expected:
+            raise build.BuildError(f"{lib_path}: library sizes {list(sizes)} do not match "
+                                   f"{model.name} {expected}; delete the cache folder {folder}")
+        _LOADED[key] = lib
+        return lib
+
+
+def _mkdir(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _declare(lib):
+    P, I, LL = ctypes.c_void_p, ctypes.c_int, ctypes.c_longlong
+    dp, ip, llp = (ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int),
+                   ctypes.POINTER(ctypes.c_longlong))
+    lib.sk_engine_new.restype = P
+    lib.sk_engine_sizes.argtypes = [ip]
+    lib.sk_engine_sizes.restype = I
+    lib.sk_engine_free.argtypes = [P]
+    lib.sk_engine_array.argtypes = [P, I]
+    lib.sk_engine_array.restype = dp
+    lib.sk_engine_message.argtypes = [P]
+    lib.sk_engine_message.restype = ctypes.c_char_p
+    lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
+    lib.sk_engine_run.argtypes = [P, LL, LL, LL, LL, LL, I, I, ip, ip, dp, LL, llp, dp]
+    lib.sk_engine_run.restype = I
+
+
+class CompiledEngine(Engine):
+    """Monolithic RK4 of all native blocks in generated C, ``substeps`` per macro step."""
+
+    def __init__(self, system, substeps=None, compiler=None, **kwargs):
+        if kwargs.get("algebraic_loops") == "iterate":
+            raise ValueError(f"{system.name}: the compiled engine does not iterate algebraic "
+                             f"loops; use engine='monolithic' or engine='cosim'")
+        super().__init__(system, **kwargs)
+        self.substeps = substeps or max([c.substeps for c in self.components.values()] or [1])
+        self.model = FusedModel(system, exposed_inputs=[])
+        compiler = compiler or build.find_compiler()
+        if compiler is None:
+            raise build.BuildError(f"{system.name}: no C compiler found for the compiled engine "
+                                   f"(set CC, or install cc/gcc/clang)")
+        self.lib = build_library(self.model, compiler)
+
+    def _record_plan(self, record):
+        """(names, array codes, indices) of the recorded columns, named as the Python engines."""
+        model = self.model
+        names, arrays, indices = [], [], []
+        if record is None:
+            record = [f"{c}.{p}" for c, comp in self.components.items() for p in comp.outputs]
+        for ref in record:
+            cname, _, var = ref.partition(".")
+            comp = self.system[cname]
+            lay = model.layouts[cname]
+            base = var.split("[")[0]
+            if base in comp.outputs:
+                start = comp.output_slices[base].start
+                for k, elem in enumerate(comp.outputs[base].elements):
+                    if var in (base, elem):
+                        names.append(f"{cname}.{elem}")
+                        arrays.append(ARRAY_CODE["Y"])
+                        indices.append(lay.y_off + start + k)
+                continue
+            states = [e for s in lay.block.equations.states for e in s.elements]
+            hits = [i for i, n in enumerate(states) if n == var or n.split("[")[0] == var]
+            if not hits:
+                raise KeyError(f"cannot record {ref!r}: {cname} has no output or state "
+                               f"{var!r}; outputs: {', '.join(comp.outputs)}; "
+                               f"states: {', '.join(states) or 'none'}")
+            for i in hits:
+                names.append(f"{cname}.{states[i]}")
+                arrays.append(ARRAY_CODE["X"])
+                indices.append(lay.x_off + i)
+        return names, arrays, indices
+
+    def _load_values(self, handle):
+        """Current parameters of every block and the fixed input values into the C instance."""
+        model = self.model
+        P = np.ctypeslib.as_array(self.lib.sk_engine_array(handle, ARRAY_CODE["P"]),
+                                  shape=(max(model.NP, 1),))
+        for cname, lay in model.layouts.items():
+            values = lay.block.parameter_vector
+            P[lay.p_off:lay.p_off + len(values)] = values
+        for j, pj in model.fixed_p.items():
+            P[pj] = model.fixed[j]
+        P[model.p_step] = 1.0  # unused: the engine passes its substep count
+        U = np.ctypeslib.as_array(self.lib.sk_engine_array(handle, ARRAY_CODE["U"]),
+                                  shape=(max(model.NU, 1),))
+        for cname, lay in model.layouts.items():
+            comp = self.components[cname]
+            U[lay.u_off:lay.u_off + lay.block.n_inputs] = comp.u
+
+    def run(self, start, stop, step, output_interval=None, record=None):
+        clock = Clock(start, stop, step, output_interval)
+        names, arrays, indices = self._record_plan(record)
+        capacity = clock.n_outputs()
+        out = np.empty((capacity, len(names) + 1))
+        rows = ctypes.c_longlong(0)
+        fail_t = ctypes.c_double(clock.start)
+        handle = self.lib.sk_engine_new()
+        if not handle:
+            raise MemoryError(f"{self.system.name}: cannot allocate the compiled model")
+        try:
+            self._load_values(handle)
+            a = (ctypes.c_int * max(len(arrays), 1))(*arrays)
+            i = (ctypes.c_int * max(len(indices), 1))(*indices)
+            status = self.lib.sk_engine_run(
+                handle, clock.start_tick, clock.stop_tick, clock.step_ticks, clock.output_ticks,
+                clock.D, int(self.substeps), len(names), a, i,
+                out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
+                ctypes.byref(rows), ctypes.byref(fail_t))
+            result = _structured(names, out[:rows.value])
+            if status != 0:
+                raise self._failure(handle, status, result, fail_t.value)
+            return result
+        finally:
+            self.lib.sk_engine_free(handle)
+
+    def _failure(self, handle, status, result, step_time):
+        message = self.lib.sk_engine_message(handle).decode(errors="replace")
+        kind, index = ctypes.c_int(), ctypes.c_int()
+        t, value = ctypes.c_double(), ctypes.c_double()
+        self.lib.sk_engine_failure(handle, ctypes.byref(kind), ctypes.byref(index),
+                                   ctypes.byref(t), ctypes.byref(value))
+        if status == 2:
+            names = self.model.output_element_names() if kind.value == 1 else \
+                self.model.state_element_names()
+            component = names[index.value].split(".")[0]
+            return NonFiniteError(f"{self.system.name} (compiled): {message}", result=result,
+                                  time=t.value, component=component)
+        return SimulationError(f"{self.system.name} (compiled): {message} at t = "
+                               f"{step_time:.9g} s", result=result, time=step_time)
+
+
+def _structured(names, data) -> np.ndarray:
+    dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
+    out = np.empty(len(data), dtype=dtype)
+    for j, name in enumerate(dtype.names):
+        out[name] = data[:, j]
+    return out
+
+
+def make_compiled_engine(system, **kwargs) -> Engine:
+    """The compiled engine for ``system``, or the Python monolithic engine (logged) when no C
+    compiler is available. kwargs: those of :class:`cosim.engines.MonolithicEngine`, plus
+    ``compiler`` (path of a C compiler)."""
+    compiler = kwargs.pop("compiler", None) or build.find_compiler()
+    if compiler is None:
+        log.warning("%s: no C compiler found (set CC or install gcc/clang); the 'compiled' "
+                    "engine falls back to the Python monolithic engine", system.name)
+        return MonolithicEngine(system, **kwargs)
+    try:
+        return CompiledEngine(system, compiler=compiler, **kwargs)
+    except ExportError as err:
+        raise ValueError(f"engine='compiled': {err}") from None
+
+
+__all__ = ["CompiledEngine", "make_compiled_engine", "build_library", "cache_dir"]

@@ -1,0 +1,258 @@
+"""FMU export: a Block or a System of native blocks as a standalone FMI 2.0 / 3.0
+co-simulation FMU (generated C + our runtime; the binary needs only libc and libm).
+
+Layout of the archive::
+
+    modelDescription.xml
+    sources/            sk_model.c/.h (generated), sk_guid.h, runtime, FMI headers
+                        (+ buildDescription.xml for FMI 3.0)
+    binaries/<platform>/<modelIdentifier>.so
+"""
+from __future__ import annotations
+
+import datetime
+import hashlib
+import re
+import shutil
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+from blocks.block import Block
+from blocks.units import BASE_UNITS, parse_unit
+from cosim.system import System
+
+from . import build
+from .codegen import INDEPENDENT, INPUT, OUTPUT, PARAMETER, ExportError, FusedModel, _c_string
+
+GENERATION_TOOL = "skidsteer-cosim 0.1.0 (fmu.export)"
+RUNTIME_FILES = {2: ("sk_runtime.h", "sk_runtime.c", "fmi2_cs.c"),
+                 3: ("sk_runtime.h", "sk_runtime.c", "fmi3_cs.c")}
+HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+           3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+LOG_CATEGORIES = (("logStatusError", "errors: wrong call sequence, bad values, NaN/inf"),
+                  ("logCalls", "every FMI call (when logging is on)"))
+
+
+def model_identifier(name: str) -> str:
+    ident = re.sub(r"\W", "_", name)
+    return ident if ident and not ident[0].isdigit() else "m_" + ident
+
+
+def export(target: Union[Block, System], path, fmi_version: int = 2,
+           exposed_inputs: Optional[Sequence[str]] = None,
+           exposed_outputs: Optional[Sequence[str]] = None, step: float = 1e-3,
+           start_time: float = 0.0, stop_time: float = 1.0, description: Optional[str] = None,
+           compiler: Optional[str] = None, binary: bool = True,
+           model_exchange: bool = False) -> Path:
+    """Write ``target`` as a co-simulation FMU at ``path`` (a .fmu file) and return the path.
+
+    fmi_version: 2 or 3. exposed_inputs/exposed_outputs: see :class:`fmu.codegen.FusedModel`
+    (defaults: free inputs, all outputs). step [s]: the fixed internal RK4 step (parameter
+    ``solver_step``) and the DefaultExperiment step size. binary=False writes a sources-only
+    FMU (no compiler needed); otherwise the binary for this platform is built with the system
+    C compiler (BuildError if there is none). model_exchange=True (FMI 2.0 only) adds the
+    model-exchange interface: states, der() variables and their dependencies.
+    """
+    if fmi_version not in (2, 3):
+        raise ExportError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    if model_exchange and fmi_version != 2:
+        raise ExportError("model exchange is provided for FMI 2.0 only")
+    if not stop_time > start_time:
+        raise ExportError(f"stop time {stop_time} s must be after start time {start_time} s")
+    model = FusedModel(target, exposed_inputs, exposed_outputs, step, model_exchange)
+    ident = model_identifier(model.name)
+    generated = model.sources()
+    token = _guid(model, generated, fmi_version)
+    path = Path(path)
+    if path.suffix != ".fmu":
+        raise ExportError(f"FMU path {path} must end in .fmu")
+    with tempfile.TemporaryDirectory(prefix="sk_fmu_") as tmp:
+        root = Path(tmp)
+        src = root / "sources"
+        src.mkdir()
+        for name, text in generated.items():
+            (src / name).write_text(text)
+        (src / "sk_guid.h").write_text(f"#define SK_GUID {_c_string(token)}\n")
+        for name in RUNTIME_FILES[fmi_version]:
+            shutil.copy(build.RUNTIME_DIR / name, src / name)
+        for name in HEADERS[fmi_version]:
+            shutil.copy(build.INCLUDE_DIR / f"fmi{fmi_version}" / name, src / name)
+        c_files = ["sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{fmi_version}_cs.c"]
+        xml = model_description(model, fmi_version, ident, token, c_files, start_time,
+                                stop_time, description)
+        (root / "modelDescription.xml").write_bytes(xml)
+        if fmi_version == 3:
+            (src / "buildDescription.xml").write_bytes(build_description(ident, c_files))
+        if binary:
+            out = root / "binaries" / build.fmi_platform(fmi_version) / \
+                (ident + build.shared_library_suffix())
+            build.compile_shared([src / f for f in c_files], out, [src], compiler)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp_zip = path.with_name(f".{path.name}.tmp")
+        with zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as zf:
+            for f in sorted(root.rglob("*")):
+                if f.is_file():
+                    zf.write(f, f.relative_to(root).as_posix())
+        tmp_zip.replace(path)
+    return path
+
+
+def _guid(model: FusedModel, generated: dict, fmi_version: int) -> str:
+    h = hashlib.sha256(f"fmi{fmi_version}".encode())
+    for name in sorted(generated):
+        h.update(generated[name].encode())
+    for name in RUNTIME_FILES[fmi_version]:
+        h.update((build.RUNTIME_DIR / name).read_bytes())
+    for v in model.variables:
+        h.update(repr((v.name, v.causality, v.unit, v.description, v.start)).encode())
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16])) + "}"
+
+
+def _num(value: float) -> str:
+    return repr(float(value))
+
+
+def _units(model: FusedModel) -> list[str]:
+    return sorted({v.unit for v in model.variables if v.unit})
+
+
+def _unit_element(parent, text: str):
+    unit = parse_unit(text)
+    el = ET.SubElement(parent, "Unit", name=text)
+    attrs = {b: str(e) for b, e in zip(BASE_UNITS, unit.exponents) if e}
+    if unit.factor != 1.0:
+        attrs["factor"] = _num(unit.factor)
+    ET.SubElement(el, "BaseUnit", attrs)
+
+
+def model_description(model: FusedModel, fmi_version: int, ident: str, token: str,
+                      c_files: Sequence[str], start_time: float, stop_time: float,
+                      description: Optional[str] = None) -> bytes:
+    """modelDescription.xml of ``model`` for FMI 2.0 or 3.0 co-simulation."""
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    text = description or (f"{model.name}: {', '.join(f'{n} ({type(l.block).__name__})' for n, l in model.layouts.items())}; "
+                           f"generated C from the blocks' symbolic equations, fixed-step RK4")
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0" if fmi_version == 2 else "3.0", "modelName": model.name,
+        ("guid" if fmi_version == 2 else "instantiationToken"): token,
+        "description": text, "generationTool": GENERATION_TOOL,
+        "generationDateAndTime": now, "variableNamingConvention": "structured"})
+    if fmi_version == 2:
+        root.set("numberOfEventIndicators", "0")
+        if model.model_exchange:
+            me = ET.SubElement(root, "ModelExchange", {
+                "modelIdentifier": ident, "needsExecutionTool": "false",
+                "completedIntegratorStepNotNeeded": "true",
+                "canBeInstantiatedOnlyOncePerProcess": "false",
+                "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": "true",
+                "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
+            files = ET.SubElement(me, "SourceFiles")
+            for f in c_files:
+                ET.SubElement(files, "File", name=f)
+        cs = ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": ident, "needsExecutionTool": "false",
+            "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+            "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": "true",
+            "canSerializeFMUstate": "true", "providesDirectionalDerivative": "true"})
+        files = ET.SubElement(cs, "SourceFiles")
+        for f in c_files:
+            ET.SubElement(files, "File", name=f)
+    else:
+        ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": ident, "needsExecutionTool": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+            "canSerializeFMUState": "true", "providesDirectionalDerivatives": "true",
+            "canHandleVariableCommunicationStepSize": "true", "hasEventMode": "false",
+            "providesIntermediateUpdate": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
+            "fixedInternalStepSize": _num(model.step)})
+    units = _units(model)
+    if units:
+        ud = ET.SubElement(root, "UnitDefinitions")
+        for u in units:
+            _unit_element(ud, u)
+    cats = ET.SubElement(root, "LogCategories")
+    for name, desc in LOG_CATEGORIES:
+        ET.SubElement(cats, "Category", name=name, description=desc)
+    ET.SubElement(root, "DefaultExperiment", startTime=_num(start_time), stopTime=_num(stop_time),
+                  stepSize=_num(model.step))
+    mv = ET.SubElement(root, "ModelVariables")
+    for vr, v in enumerate(model.variables):
+        if fmi_version == 2 and v.causality == INDEPENDENT:
+            continue  # optional in FMI 2.0, and FMI Library (libcosim, OMSimulator) rejects it
+        attrs = {"name": v.name, "valueReference": str(vr)}
+        if v.description:
+            attrs["description"] = v.description
+        attrs["causality"] = v.causality
+        attrs["variability"] = "fixed" if v.causality == PARAMETER else "continuous"
+        real = {}
+        if v.unit:
+            real["unit"] = v.unit
+        if v.min is not None:
+            real["min"] = _num(v.min)
+        if v.max is not None:
+            real["max"] = _num(v.max)
+        if v.causality in (PARAMETER, INPUT):
+            real["start"] = _num(v.start)
+        if v.derivative_of is not None:
+            real["derivative"] = str(v.derivative_of)  # FMI 2.0 index (= vr, 'time' unlisted)
+        if fmi_version == 2:
+            sv = ET.SubElement(mv, "ScalarVariable", attrs)
+            ET.SubElement(sv, "Real", real)
+        else:
+            ET.SubElement(mv, "Float64", {**attrs, **real})
+    ms = ET.SubElement(root, "ModelStructure")
+    outputs = [(vr, v) for vr, v in enumerate(model.variables) if v.causality == OUTPUT]
+    if fmi_version == 2:
+        # 1-based positions in ModelVariables; 'time' (vr 0) is not listed, so index = vr
+        assert model.variables[0].causality == INDEPENDENT
+        me = model.model_exchange
+
+        def deps(v):  # model exchange: the knowns are the inputs and the states
+            return " ".join(str(d) for d in sorted(v.dependencies + (v.state_dependencies
+                                                                     if me else [])))
+        derivatives = [(vr, v) for vr, v in enumerate(model.variables) if v.array == "DX"]
+        if outputs:
+            el = ET.SubElement(ms, "Outputs")
+            for vr, v in outputs:
+                ET.SubElement(el, "Unknown", index=str(vr), dependencies=deps(v))
+        if derivatives:
+            el = ET.SubElement(ms, "Derivatives")
+            for vr, v in derivatives:
+                ET.SubElement(el, "Unknown", index=str(vr), dependencies=deps(v))
+        initial = [vr for vr, v in enumerate(model.variables) if v.causality == OUTPUT or
+                   (me and v.array in ("X", "DX"))]
+        if initial:
+            el = ET.SubElement(ms, "InitialUnknowns")
+            for vr in initial:
+                ET.SubElement(el, "Unknown", index=str(vr))
+    else:
+        for vr, v in outputs:
+            ET.SubElement(ms, "Output", valueReference=str(vr),
+                          dependencies=" ".join(str(d) for d in v.dependencies))
+        for vr, v in outputs:
+            ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def build_description(ident: str, c_files: Sequence[str]) -> bytes:
+    """sources/buildDescription.xml (FMI 3.0): how to rebuild the binary from sources/."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    cfg = ET.SubElement(root, "BuildConfiguration", modelIdentifier=ident)
+    files = ET.SubElement(cfg, "SourceFileSet", language="C99")
+    for f in c_files:
+        ET.SubElement(files, "SourceFile", name=f)
+    ET.SubElement(files, "IncludeDirectory", name=".")
+    ET.SubElement(cfg, "Library", name="m")
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+__all__ = ["export", "model_description", "build_description", "model_identifier",
+           "ExportError"]

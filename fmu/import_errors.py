@@ -1,0 +1,61 @@
+"""Errors raised by :mod:`fmu.importer`. Every message names the FMU instance and what is at
+fault; errors during a run are SimulationErrors, so the master stops at the last good time
+with the results computed so far attached."""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+from cosim.results import SimulationError
+
+STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+def status_name(status: int) -> str:
+    return STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"illegal status {status}"
+
+
+class FMULoadError(ValueError):
+    """The FMU file cannot be used: missing, not a zip, bad modelDescription.xml, no binary
+    for this platform, unsupported FMI version, or an unknown variable name."""
+
+
+class FMUFileNotFoundError(FMULoadError, FileNotFoundError):
+    """The FMU file does not exist."""
+
+
+class FMUError(SimulationError):
+    """An FMI call returned Error or Fatal (or Discard where it cannot be retried).
+
+    ``instance`` is the component name, ``call`` the FMI function, ``status`` its return
+    code, ``time`` [s] the simulation time and ``log`` the FMU's last log messages."""
+
+    def __init__(self, instance: str, call: str, status: int, time: Optional[float],
+                 log: Sequence[str] = (), detail: str = ""):
+        at = f" at t = {time:.9g} s" if time is not None else ""
+        text = f"{instance}: {call} returned {status_name(status)}{at}"
+        if detail:
+            text += f"; {detail}"
+        if log:
+            text += "\nFMU log (latest last):\n  " + "\n  ".join(log)
+        super().__init__(text, time=time, component=instance)
+        self.instance, self.call, self.status, self.log = instance, call, status, list(log)
+
+
+class FMUDiscardError(FMUError):
+    """Discard could not be resolved: no state restore, or still discarded at the smallest
+    allowed substep."""
+
+
+class FMUTerminatedError(SimulationError):
+    """The FMU asked to terminate the simulation (terminateSimulation)."""
+
+    def __init__(self, instance: str, call: str, time: float, log: Sequence[str] = ()):
+        text = f"{instance}: {call} requested termination at t = {time:.9g} s"
+        if log:
+            text += "\nFMU log (latest last):\n  " + "\n  ".join(log)
+        super().__init__(text, time=time, component=instance)
+        self.instance, self.call, self.log = instance, call, list(log)
+
+
+class EventIterationError(FMUError):
+    """Event iteration (newDiscreteStates / updateDiscreteStates) did not converge."""

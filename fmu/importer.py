@@ -1,0 +1,847 @@
+"""External FMUs (FMI 2.0 and 3.0, co-simulation or model exchange) as co-simulation components.
+
+``load(path, name)`` reads the modelDescription with fmpy, checks the FMU, loads its binary
+through fmpy's FMU classes and returns an :class:`FMUComponent`: ports, parameters, units and
+feedthrough as a native block has them, so the master wires, checks and schedules it alike.
+
+* Co-simulation FMUs step over the master's macro step (``doStep``). A Discard is retried
+  from the restored FMU state with 2, 4, ... substeps, at most ``max_discard_retries`` times.
+* Model-exchange FMUs are integrated here over the macro step with classical RK4 on
+  ``substeps`` equal steps (the inputs held, as for native blocks). State events are located by
+  bisection on the sign change of the event indicators (to ``event_tolerance`` seconds), time
+  events are stepped to exactly, ``completedIntegratorStep`` is called after every accepted
+  step, and events are iterated until no discrete state needs an update.
+* Warnings are logged with the FMU's own messages (logger ``fmu.importer``); Error and Fatal
+  raise :class:`FMUError` naming the instance, the call and the time, with the FMU's log.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import shutil
+import weakref
+import zipfile
+from ctypes import POINTER, byref, c_double
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+import fmpy
+from fmpy.fmi1 import FMICallException
+from fmpy.model_description import ValidationError
+
+from blocks.ports import REAL, ParameterError, PortError
+from cosim.component import Component, first_non_finite
+from cosim.results import NonFiniteError
+
+from .import_errors import (EventIterationError, FMUDiscardError, FMUError, FMUFileNotFoundError,
+                            FMULoadError, FMUTerminatedError, status_name)
+from .import_variables import KINDS, build_feedthrough, build_parameters, build_ports
+
+log = logging.getLogger(__name__)
+
+_WARNING, _DISCARD, _ERROR, _FATAL = 1, 2, 3, 4
+_LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.INFO, 3: logging.ERROR,
+           4: logging.CRITICAL}
+
+
+def load(path, name: Optional[str] = None, *, kind: Optional[str] = None, substeps: int = 1,
+         max_discard_retries: int = 6, event_tolerance: float = 1e-12,
+         logging_on: bool = False, validate: bool = True,
+         strip_prefix: str = "") -> "FMUComponent":
+    """Load an FMU as a component.
+
+    name: instance name (default: the model name). kind: 'cs' or 'me' (default: co-simulation
+    if the FMU supports it). substeps: RK4 steps per macro step (model exchange).
+    max_discard_retries: halvings of the step after a Discard. event_tolerance [s]: width of
+    the final bracket of a located state event. logging_on: ask the FMU for debug logging.
+    strip_prefix: removed from input/output variable names before they become port names
+    (``load(p, strip_prefix="motor.")`` turns ``motor.tau_cmd[1..2]`` into port ``tau_cmd``).
+    """
+    return FMUComponent(path, name, kind=kind, substeps=substeps,
+                        max_discard_retries=max_discard_retries, event_tolerance=event_tolerance,
+                        logging_on=logging_on, validate=validate, strip_prefix=strip_prefix)
+
+
+def read_description(path: Path, validate: bool = True):
+    """The modelDescription of ``path`` via fmpy, with errors that name the FMU."""
+    if not path.exists():
+        raise FMUFileNotFoundError(f"FMU file {str(path)!r} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise FMULoadError(f"{path}: not an FMU (not a zip archive)")
+    with zipfile.ZipFile(path) as zf:
+        if "modelDescription.xml" not in zf.namelist():
+            raise FMULoadError(f"{path}: the archive has no modelDescription.xml")
+    try:
+        md = fmpy.read_model_description(str(path), validate=validate)
+    except ValidationError as err:
+        version = _declared_version(path)
+        if version is not None and version.split(".")[0] not in ("2", "3"):
+            raise FMULoadError(f"{path}: FMI version {version} is not supported "
+                               f"(supported: 2.0 and 3.0)") from None
+        raise FMULoadError(f"{path}: modelDescription.xml is not valid: {err}") from None
+    except Exception as err:  # lxml's XMLSyntaxError and fmpy's plain Exceptions
+        raise FMULoadError(f"{path}: cannot read modelDescription.xml: "
+                           f"{type(err).__name__}: {err}") from None
+    if md.fmiMajorVersion not in (2, 3):
+        raise FMULoadError(f"{path}: FMI version {md.fmiVersion} is not supported "
+                           f"(supported: 2.0 and 3.0)")
+    return md
+
+
+def _fmi3_attribute(path: Path, iface, attribute: str) -> bool:
+    """A boolean attribute of the FMI 3.0 interface element that fmpy does not keep."""
+    import xml.etree.ElementTree as ET
+    tag = "CoSimulation" if iface.__class__.__name__ == "CoSimulation" else "ModelExchange"
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    element = root.find(tag)
+    return element is not None and element.get(attribute) in ("true", "1")
+
+
+def _declared_version(path: Path) -> Optional[str]:
+    import xml.etree.ElementTree as ET
+    try:
+        with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as fh:
+            for _, element in ET.iterparse(fh, events=("start",)):
+                return element.get("fmiVersion")
+    except Exception:  # unreadable XML: the schema error is the better message
+        return None
+
+
+def _tracked(cls):
+    """An fmpy FMU class that reports every Warning status to ``on_warning`` (fmpy raises
+    for worse statuses and returns the others silently). The class name must keep fmpy's
+    ``FMU2``/``FMU3`` prefix: fmpy picks the function prefix from it."""
+
+    def _call(self, fname, *args):
+        res = cls._call(self, fname, *args)
+        if type(res) is int and res == _WARNING and "Instantiate" not in fname:
+            self.on_warning(fname)
+        return res
+
+    return type(f"{cls.__name__}Tracked", (cls,), {"_call": _call})
+
+
+class _LogSink:
+    """Receives the FMU's log messages and Warning statuses. It holds the component only
+    weakly: the fmpy object and its C callbacks point here, and the finalizer that frees
+    them must not keep the component alive."""
+
+    def __init__(self, component: "FMUComponent"):
+        self.name = component.name
+        self.messages: collections.deque = collections.deque(maxlen=50)
+        self._component = weakref.ref(component)
+
+    def record(self, status, category, message):
+        text = f"[{status_name(status)}] {category}: {message}"
+        self.messages.append(text)
+        log.log(_LEVELS.get(status, logging.ERROR), "%s: %s", self.name, text)
+
+    def fmi2(self, env, instance, status, category, message):
+        self.record(status, (category or b"").decode(errors="replace"),
+                    (message or b"").decode(errors="replace"))
+
+    def fmi3(self, env, status, category, message):
+        self.record(status, (category or b"").decode(errors="replace"),
+                    (message or b"").decode(errors="replace"))
+
+    def on_warning(self, call):
+        comp = self._component()
+        t = comp.time if comp is not None else None
+        at = f" at t = {t:.9g} s" if t is not None else ""
+        recent = "; ".join(list(self.messages)[-3:]) or "no message from the FMU"
+        log.warning("%s: %s returned Warning%s (FMU log: %s)", self.name, call, at, recent)
+
+
+class FMUComponent(Component):
+    """An FMU instance driven by the master. See :func:`load`."""
+
+    def __init__(self, path, name=None, *, kind=None, substeps=1, max_discard_retries=6,
+                 event_tolerance=1e-12, logging_on=False, validate=True, strip_prefix=""):
+        self.path = Path(path)
+        md = read_description(self.path, validate)
+        self.model_description = md
+        self.fmi_version = md.fmiMajorVersion
+        self.name = name or md.modelName
+        kind = self._choose_kind(md, kind)
+        self.kind = kind
+        iface = md.coSimulation if kind == "cs" else md.modelExchange
+        self._interface = iface
+        self.can_get_set_state = bool(iface.canGetAndSetFMUstate)
+        self.provides_directional = bool(iface.providesDirectionalDerivative) or (
+            self.fmi_version == 3 and _fmi3_attribute(self.path, iface, "providesDirectionalDerivatives"))
+        if int(substeps) < 1:
+            raise ValueError(f"{self.name}: substeps must be >= 1, got {substeps!r}")
+        self.substeps = int(substeps)
+        self.max_discard_retries = int(max_discard_retries)
+        self.event_tolerance = float(event_tolerance)
+        self.logging_on = bool(logging_on)
+        owner = f"{self.name} ({self.path.name})"
+
+        units = {u.name: u for u in md.unitDefinitions}
+        self.inputs, self._in_signals, self.input_slices = build_ports(
+            md.modelVariables, "input", units, owner, strip_prefix)
+        self.outputs, self._out_signals, self.output_slices = build_ports(
+            md.modelVariables, "output", units, owner, strip_prefix)
+        self.parameters = build_parameters(md.modelVariables, owner)
+        self.feedthrough = build_feedthrough(md, self.outputs, self._out_signals,
+                                             self._in_signals, owner)
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.u = np.zeros(sum(p.shape for p in self.inputs.values()))
+        for pname, port in self.inputs.items():
+            self.u[self.input_slices[pname]] = port.start
+        self.y = np.zeros(sum(p.shape for p in self.outputs.values()))
+        self.display_units = {s.port: s.unit.display_units for s in
+                              self._in_signals + self._out_signals if s.unit.display_units}
+        self._start_values: dict[str, float] = {}
+
+        if kind == "me":
+            self._states = [d.variable.derivative for d in md.derivatives]
+            self.nx = len(self._states)
+            self.nz = md.numberOfEventIndicators
+        else:
+            self._states, self.nx, self.nz = [], 0, 0
+        self.state_names = [v.name for v in self._states]
+        self._x = np.zeros(self.nx)
+        self._dx = np.zeros(self.nx)
+        self._z = np.zeros(self.nz)
+        self._xbuf = np.zeros(self.nx)
+        self._p_x, self._p_dx, self._p_z = (a.ctypes.data_as(POINTER(c_double))
+                                            for a in (self._xbuf, self._dx, self._z))
+        self.event_times: list[float] = []
+        self.time: Optional[float] = None
+        self._mode = "new"
+        self._next_event: Optional[float] = None
+        self._last_discrete: list = []
+        self._sink = _LogSink(self)
+        self.fmu_log = self._sink.messages  # the FMU's latest log messages
+        self._check_binary(md)
+        self._io = self._io_plan()
+        self._unzipdir = fmpy.extract(str(self.path))
+        self._fmu = self._open_binary(md)
+        self._finalizer = weakref.finalize(self, _release, self._fmu, self._unzipdir)
+        self._instantiate()
+
+    # -- loading ---------------------------------------------------------------------------------
+    def _choose_kind(self, md, kind):
+        available = [k for k, i in (("cs", md.coSimulation), ("me", md.modelExchange)) if i]
+        if kind is None:
+            if not available:
+                raise FMULoadError(f"{self.path}: the FMU supports neither co-simulation nor "
+                                   f"model exchange")
+            return available[0]
+        if kind not in ("cs", "me"):
+            raise ValueError(f"{self.name}: kind must be 'cs' or 'me', got {kind!r}")
+        if kind not in available:
+            raise FMULoadError(f"{self.path}: the FMU does not support "
+                               f"{'co-simulation' if kind == 'cs' else 'model exchange'} "
+                               f"(it supports: {', '.join(available) or 'nothing'})")
+        return kind
+
+    def _library_path(self, md) -> str:
+        plat = fmpy.platform if self.fmi_version == 2 else fmpy.platform_tuple
+        return f"binaries/{plat}/{self._interface.modelIdentifier}{fmpy.sharedLibraryExtension}"
+
+    def _check_binary(self, md):
+        wanted = self._library_path(md)
+        with zipfile.ZipFile(self.path) as zf:
+            names = zf.namelist()
+        if wanted not in names:
+            found = sorted({n.split("/")[1] for n in names
+                            if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[1]})
+            raise FMULoadError(f"{self.path}: no binary for this platform ({wanted} is missing); "
+                               f"binaries in the FMU: {', '.join(found) or 'none'}")
+
+    def _open_binary(self, md):
+        from fmpy.fmi2 import FMU2Model, FMU2Slave
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
+        classes = {(2, "cs"): FMU2Slave, (2, "me"): FMU2Model, (3, "cs"): FMU3Slave,
+                   (3, "me"): FMU3Model}
+        cls = _tracked(classes[(self.fmi_version, self.kind)])
+        try:
+            fmu = cls(guid=md.guid, unzipDirectory=self._unzipdir,
+                      modelIdentifier=self._interface.modelIdentifier, instanceName=self.name)
+        except Exception as err:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            raise FMULoadError(f"{self.path}: cannot load the binary "
+                               f"{self._library_path(md)}: {err}") from None
+        fmu.on_warning = self._sink.on_warning
+        return fmu
+
+    def _instantiate(self):
+        fmu = self._fmu
+        try:
+            if self.fmi_version == 2:
+                from fmpy import calloc, free
+                from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                from fmpy.logging import addLoggerProxy
+                cb = fmi2CallbackFunctions()
+                cb.logger = fmi2CallbackLoggerTYPE(self._sink.fmi2)
+                cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+                cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+                addLoggerProxy(byref(cb))  # formats the variadic message in C
+                fmu.instantiate(callbacks=cb, loggingOn=self.logging_on)  # fmu keeps cb
+            else:
+                fmu.instantiate(loggingOn=self.logging_on, logMessage=self._sink.fmi3)
+        except FMICallException as err:
+            raise self._failure(err.function, err.status, None) from None
+        except Exception as err:
+            raise FMULoadError(f"{self.name} ({self.path.name}): instantiation failed: {err}"
+                               + self._log_text()) from None
+        self._mode = "instantiated"
+
+    # -- errors ----------------------------------------------------------------------------------
+    def _log_text(self) -> str:
+        return ("\nFMU log (latest last):\n  " + "\n  ".join(self.fmu_log)) if self.fmu_log else ""
+
+    def _failure(self, call, status, t, detail=""):
+        if status == _FATAL:
+            self._mode = "fatal"
+        elif status == _ERROR:
+            self._mode = "error"
+        cls = FMUDiscardError if status == _DISCARD else FMUError
+        return cls(self.name, call, status, t, list(self.fmu_log), detail)
+
+    def _call(self, t, fn, *args):
+        """Run an fmpy call; Error/Fatal/Discard become typed errors naming the call and t."""
+        try:
+            return fn(*args)
+        except FMICallException as err:
+            raise self._failure(err.function, err.status, t) from None
+
+    # -- parameters ------------------------------------------------------------------------------
+    def set_parameters(self, **values) -> None:
+        """Set parameters and start values by FMU variable name (in the FMU's own unit);
+        they take effect at the next setup()."""
+        new = {}
+        for vname, value in values.items():
+            if vname not in self.parameters:
+                hint = ""
+                if vname in self.variables:
+                    v = self.variables[vname]
+                    article = "an" if v.causality[0] in "aeiou" else "a"
+                    hint = f" ({vname!r} is {article} {v.causality} {v.variability} variable)"
+                raise ParameterError(f"{self.name}: no parameter or start value {vname!r} in "
+                                     f"{self.path.name}{hint}; settable: "
+                                     f"{', '.join(self.parameters) or 'none'}")
+            number = self.parameters[vname].validate(value, self.name)
+            vtype = self.variables[vname].type
+            if vtype not in ("Real", "Float64", "Float32") and number != round(number):
+                raise ParameterError(f"{self.name}: parameter {vname!r} is {vtype}, got {value!r}")
+            new[vname] = number
+        self._start_values.update(new)
+
+    def parameter_values(self) -> dict[str, float]:
+        return {n: self._start_values.get(n, p.default) for n, p in self.parameters.items()}
+
+    # -- variable access -------------------------------------------------------------------------
+    def _accessors(self, fmi_type):
+        f = self._fmu
+        if self.fmi_version == 2:
+            if fmi_type == "Real":
+                return f.getReal, f.setReal, float
+            if fmi_type in ("Integer", "Enumeration"):
+                return f.getInteger, f.setInteger, int
+            return f.getBoolean, f.setBoolean, bool
+        name = {"Enumeration": "Int64"}.get(fmi_type, fmi_type)
+        conv = float if name.startswith("Float") else (bool if name == "Boolean" else int)
+        return getattr(f, f"get{name}"), getattr(f, f"set{name}"), conv
+
+    def _io_plan(self):
+        """Signals grouped by FMI type: one get/set call per type and port group."""
+        def group(signals):
+            by_type = {}
+            for s in signals:
+                by_type.setdefault(s.fmi_type, []).append(s)
+            return by_type
+        return group(self._in_signals), group(self._out_signals)
+
+    def _write_inputs(self, t, discrete=True):
+        """Inputs u to the FMU; ``discrete=False`` skips Integer/Boolean inputs (a model-exchange
+        FMU takes those only in event mode)."""
+        for fmi_type, signals in self._io[0].items():
+            if not discrete and signals[0].kind != REAL:
+                continue
+            _, setter, conv = self._accessors(fmi_type)
+            values = []
+            for s in signals:
+                v = (self.u[s.index] - s.unit.offset) / s.unit.scale
+                if not np.isfinite(v):
+                    raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
+                                         f"{s.variable.name!r}) is {self.u[s.index]} at "
+                                         f"t = {t:.9g} s", time=t, component=self.name)
+                values.append(conv(round(v)) if conv is int else conv(v))
+            self._call(t, setter, [s.vr for s in signals], values)
+
+    def _read_outputs(self, t, ports=None):
+        for fmi_type, signals in self._io[1].items():
+            chosen = signals if ports is None else [s for s in signals if s.port in ports]
+            if not chosen:
+                continue
+            getter, _, _ = self._accessors(fmi_type)
+            values = self._call(t, getter, [s.vr for s in chosen])
+            for s, v in zip(chosen, values):
+                self.y[s.index] = s.unit.scale * float(v) + s.unit.offset
+
+    def get_variable(self, vname: str) -> float:
+        """Current value of any FMU variable by name (FMU units)."""
+        if vname not in self.variables:
+            raise PortError(f"{self.name}: no variable {vname!r} in {self.path.name}")
+        var = self.variables[vname]
+        getter, _, _ = self._accessors(var.type)
+        return float(self._call(self.time, getter, [var.valueReference])[0])
+
+    def probes(self):
+        result = {}
+        for i, n in enumerate(self.state_names):
+            # before exitInitializationMode the states are only readable as variables
+            result[n] = (lambda i=i, n=n: self.get_variable(n) if self._mode == "initialization"
+                         else self._x[i])
+        for vname, var in self.variables.items():
+            if vname not in result and var.type in KINDS and not var.dimensions \
+                    and var.causality in ("local", "parameter", "calculatedParameter"):
+                result[vname] = lambda n=vname: self.get_variable(n)
+        return result
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def setup(self, start_time: float) -> None:
+        f = self._fmu
+        if self._mode == "fatal":
+            raise FMUError(self.name, "setup", _FATAL, start_time, list(self.fmu_log),
+                           "the FMU reported Fatal earlier; load it again")
+        if self._mode != "instantiated":
+            self._call(start_time, f.reset)
+            self._mode = "instantiated"
+        self.fmu_log.clear()
+        self.event_times = []
+        self.time = float(start_time)
+        for vname, value in self._start_values.items():
+            var = self.variables[vname]
+            _, setter, conv = self._accessors(var.type)
+            self._call(start_time, setter, [var.valueReference],
+                       [conv(round(value)) if conv is int else conv(value)])
+        if self.fmi_version == 2:
+            self._call(start_time, f.setupExperiment, None, start_time)
+            self._call(start_time, f.enterInitializationMode)
+        else:
+            self._call(start_time, f.enterInitializationMode, None, start_time)
+        self._mode = "initialization"
+
+    def _exit_initialization(self, t):
+        self._write_inputs(t)
+        self._call(t, self._fmu.exitInitializationMode)
+        if self.kind == "me":
+            self._event_iteration(t, enter=False, initial=True)
+            self._last_discrete = self._discrete_inputs()
+        self._mode = "running"
+
+    def evaluate(self, t, outputs=None):
+        continuous = self.kind == "me" and self._mode == "running"
+        self._write_inputs(t, discrete=not continuous)
+        if continuous:
+            self._set_point(t, self._x)
+        self._read_outputs(t, outputs)
+
+    def _discrete_inputs(self):
+        return [self.u[s.index] for s in self._in_signals if s.kind != REAL]
+
+    def do_step(self, t, h):
+        if self._mode == "initialization":
+            self._exit_initialization(t)
+        elif self._mode != "running":
+            raise FMUError(self.name, "do_step", _ERROR, t, list(self.fmu_log),
+                           f"the FMU is {self._mode}, not running (call setup first)")
+        if self.kind == "cs":
+            self._write_inputs(t)
+            self._cs_advance(t, h)
+        else:
+            if self._discrete_inputs() != self._last_discrete:
+                # a changed Integer/Boolean input is an event for a model-exchange FMU
+                self._call(t, self._fmu.enterEventMode)
+                self._write_inputs(t)
+                self._event_iteration(t, enter=False)
+                self._last_discrete = self._discrete_inputs()
+            self._write_inputs(t, discrete=False)
+            self._me_advance(t, h)
+        self.time = t + h
+
+    def terminate(self) -> None:
+        if self._mode in ("initialization", "running"):
+            try:
+                self._fmu.terminate()
+                self._mode = "terminated"
+            except FMICallException as err:
+                self._mode = "error"
+                log.error("%s: %s returned %s during terminate%s", self.name, err.function,
+                          status_name(err.status), self._log_text())
+
+    def close(self) -> None:
+        """Free the instance and delete the extracted files (also done when collected)."""
+        self.terminate()
+        self._mode = "closed"
+        self._finalizer()
+
+    # -- state -----------------------------------------------------------------------------------
+    def get_state(self):
+        """A restorable snapshot (needs canGetAndSetFMUstate)."""
+        if not self.can_get_set_state:
+            raise FMUError(self.name, "get_state", _ERROR, self.time, (),
+                           "the FMU cannot get and set its state (canGetAndSetFMUstate=false)")
+        get = self._fmu.getFMUstate if self.fmi_version == 2 else self._fmu.getFMUState
+        return _Snapshot(self, self._call(self.time, get))
+
+    def set_state(self, state) -> None:
+        setter = self._fmu.setFMUstate if self.fmi_version == 2 else self._fmu.setFMUState
+        self._call(self.time, setter, state.pointer)
+        self.time, self._mode = state.time, state.mode
+        self._x[:], self._next_event = state.x, state.next_event
+        if self.kind == "me" and self._mode == "running":
+            self._z[:] = self._indicators(self.time, self._x)
+
+    # -- co-simulation ---------------------------------------------------------------------------
+    def _cs_advance(self, t, h):
+        snapshot = self.get_state() if self.can_get_set_state else None
+        try:
+            n = 1
+            for attempt in range(self.max_discard_retries + 1):
+                try:
+                    dt = h / n
+                    for k in range(n):
+                        self._cs_step(t + k * dt, dt if k < n - 1 else t + h - (t + k * dt))
+                    return
+                except FMUDiscardError as err:
+                    if snapshot is None:
+                        raise FMUDiscardError(self.name, err.call, _DISCARD, err.time, err.log,
+                                              "the FMU cannot restore its state "
+                                              "(canGetAndSetFMUstate=false), so the step "
+                                              "cannot be retried") from None
+                    if not self._interface.canHandleVariableCommunicationStepSize:
+                        self.set_state(snapshot)
+                        raise FMUDiscardError(self.name, err.call, _DISCARD, err.time, err.log,
+                                              "the FMU does not accept other step sizes "
+                                              "(canHandleVariableCommunicationStepSize=false), "
+                                              "so the step cannot be retried with substeps; "
+                                              f"state restored to t = {t:.9g} s") from None
+                    self.set_state(snapshot)
+                    if attempt == self.max_discard_retries:
+                        raise FMUDiscardError(
+                            self.name, err.call, _DISCARD, err.time, err.log,
+                            f"still discarded with {n} substeps of {dt:.3g} s over the macro "
+                            f"step [{t:.9g}, {t + h:.9g}] s after {attempt} retries "
+                            f"(max_discard_retries={self.max_discard_retries}); state restored "
+                            f"to t = {t:.9g} s") from None
+                    log.info("%s: Discard in [%.9g, %.9g] s, retrying with %d substeps",
+                             self.name, t, t + h, 2 * n)
+                    n *= 2
+        finally:
+            if snapshot is not None:
+                snapshot.free()
+
+    def _cs_step(self, t, h):
+        f = self._fmu
+        call = "fmi2DoStep" if self.fmi_version == 2 else "fmi3DoStep"
+        try:
+            if self.fmi_version == 2:
+                f.doStep(t, h)
+                terminate = False
+            else:
+                _, terminate, early, last = f.doStep(t, h)
+                if early and last < t + h:
+                    raise FMUError(self.name, call, _ERROR, t, list(self.fmu_log),
+                                   f"returned early at t = {last:.9g} s, which was not allowed")
+        except FMICallException as err:
+            if err.status == _DISCARD and self.fmi_version == 2 and self._fmi2_terminated():
+                raise FMUTerminatedError(self.name, call, t, list(self.fmu_log)) from None
+            raise self._failure(err.function, err.status, t,
+                                f"step [{t:.9g}, {t + h:.9g}] s") from None
+        if terminate:
+            raise FMUTerminatedError(self.name, call, t + h, list(self.fmu_log))
+
+    def _fmi2_terminated(self) -> bool:
+        from fmpy.fmi2 import fmi2Terminated
+        try:
+            return bool(self._fmu.getBooleanStatus(fmi2Terminated))
+        except Exception:
+            return False
+
+    # -- model exchange --------------------------------------------------------------------------
+    def _set_point(self, t, x):
+        f = self._fmu
+        self._call(t, f.setTime, t)
+        if self.nx:
+            self._xbuf[:] = x
+            self._call(t, f.setContinuousStates, self._p_x, self.nx)
+
+    def _derivatives(self, t, x):
+        self._set_point(t, x)
+        get = self._fmu.getDerivatives if self.fmi_version == 2 else \
+            self._fmu.getContinuousStateDerivatives
+        self._call(t, get, self._p_dx, self.nx)
+        return self._dx.copy()
+
+    def _indicators(self, t, x):
+        if not self.nz:
+            return self._z.copy()
+        self._set_point(t, x)
+        self._call(t, self._fmu.getEventIndicators, self._p_z, self.nz)
+        return self._z.copy()
+
+    def _rk4(self, t, x, h):
+        if not self.nx:
+            return x.copy()
+        k1 = self._derivatives(t, x)
+        k2 = self._derivatives(t + h / 2, x + h / 2 * k1)
+        k3 = self._derivatives(t + h / 2, x + h / 2 * k2)
+        k4 = self._derivatives(t + h, x + h * k3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    @staticmethod
+    def _crossed(z0, z1) -> bool:
+        return bool(np.any(((z0 > 0) & (z1 <= 0)) | ((z0 < 0) & (z1 >= 0))))
+
+    def _event_iteration(self, t, enter=True, initial=False):
+        """Event mode at t: iterate the discrete states, then back to continuous time."""
+        f = self._fmu
+        if enter:
+            self._call(t, f.enterEventMode)
+        for _ in range(100):
+            if self.fmi_version == 2:
+                need, terminate, _, _, defined, t_next = self._call(t, f.newDiscreteStates)
+            else:
+                need, terminate, _, _, defined, t_next = self._call(t, f.updateDiscreteStates)
+            if terminate:
+                raise FMUTerminatedError(self.name, "event iteration", t, list(self.fmu_log))
+            if not need:
+                break
+        else:
+            raise EventIterationError(self.name, "newDiscreteStates", _ERROR, t, list(self.fmu_log),
+                                      "discrete states still need an update after 100 iterations")
+        if defined and not t_next > t:
+            raise EventIterationError(self.name, "newDiscreteStates" if self.fmi_version == 2
+                                      else "updateDiscreteStates", _ERROR, t, list(self.fmu_log),
+                                      f"next time event {t_next!r} s is not after the current "
+                                      f"time")
+        self._next_event = float(t_next) if defined else None
+        self._call(t, f.enterContinuousTimeMode)
+        if self.nx:
+            self._call(t, f.getContinuousStates, self._p_x, self.nx)
+            self._x[:] = self._xbuf
+        self._z[:] = self._indicators(t, self._x)
+        if not initial:
+            self.event_times.append(t)
+
+    def _completed_step(self, t):
+        enter, terminate = self._call(t, self._fmu.completedIntegratorStep)
+        if terminate:
+            raise FMUTerminatedError(self.name, "completedIntegratorStep", t, list(self.fmu_log))
+        return enter
+
+    def _locate(self, ta, x, z0, h):
+        """Bisection for the first sign change of the indicators within (ta, ta + h]."""
+        lo, hi = 0.0, h
+        tol = self.event_tolerance
+        while hi - lo > tol and (ta + lo + (hi - lo) / 2) not in (ta + lo, ta + hi):
+            mid = lo + (hi - lo) / 2
+            if self._crossed(z0, self._indicators(ta + mid, self._rk4(ta, x, mid))):
+                hi = mid
+            else:
+                lo = mid
+        xe = self._rk4(ta, x, hi)
+        return ta + hi, xe
+
+    def _me_advance(self, t, h):
+        snapshot = self.get_state() if self.can_get_set_state else None
+        try:
+            n = self.substeps
+            for attempt in range(self.max_discard_retries + 1):
+                try:
+                    self._me_integrate(t, h, n)
+                    return
+                except FMUDiscardError as err:
+                    if snapshot is None or attempt == self.max_discard_retries:
+                        raise FMUDiscardError(
+                            self.name, err.call, _DISCARD, err.time, err.log,
+                            "cannot restore the state (canGetAndSetFMUstate=false)"
+                            if snapshot is None else
+                            f"still discarded with {n} RK4 steps over [{t:.9g}, {t + h:.9g}] s "
+                            f"(max_discard_retries={self.max_discard_retries})") from None
+                    self.set_state(snapshot)
+                    n *= 2
+        finally:
+            if snapshot is not None:
+                snapshot.free()
+
+    def _me_integrate(self, t, h, n, max_events=1000):
+        eps = 1e-13 * max(1.0, abs(t) + abs(h))
+        ta, x, z = t, self._x.copy(), self._z.copy()
+        events_before = len(self.event_times)
+        for k in range(1, n + 1):
+            tb = t + h if k == n else t + h * k / n
+            while ta < tb - eps:
+                t_end = tb
+                if self._next_event is not None and self._next_event < tb - eps:
+                    t_end = max(self._next_event, ta)
+                x1 = self._rk4(ta, x, t_end - ta)
+                bad = first_non_finite(x1)
+                if bad is not None:
+                    raise NonFiniteError(f"{self.name}: state {self.state_names[bad]} is "
+                                         f"{x1[bad]} after the step [{ta:.9g}, {t_end:.9g}] s",
+                                         time=ta, component=self.name)
+                z1 = self._indicators(t_end, x1)
+                if self.nz and self._crossed(z, z1):
+                    te, xe = self._locate(ta, x, z, t_end - ta)
+                    self._set_point(te, xe)
+                    self._completed_step(te)
+                    self._x[:] = xe
+                    self._event_iteration(te)
+                    ta, x, z = te, self._x.copy(), self._z.copy()
+                    if len(self.event_times) - events_before > max_events:
+                        raise EventIterationError(
+                            self.name, "state event", _ERROR, te, list(self.fmu_log),
+                            f"more than {max_events} state events in [{t:.9g}, {t + h:.9g}] s "
+                            f"(chattering or Zeno behaviour)")
+                    continue
+                ta, x, z = t_end, x1, z1
+                enter = self._completed_step(ta)
+                timed = self._next_event is not None and ta >= self._next_event - eps
+                if enter or timed:
+                    self._x[:] = x
+                    self._event_iteration(ta)
+                    x, z = self._x.copy(), self._z.copy()
+            ta = tb
+        self._x[:], self._z[:] = x, z
+        self._set_point(t + h, x)
+
+    # -- linearization ---------------------------------------------------------------------------
+    def jacobians(self):
+        """(A, B, C, D, method) at the current point, in port units.
+
+        A = d der(x)/dx, B = d der(x)/du, C = dy/dx, D = dy/du; co-simulation FMUs give D only
+        (A, B, C empty). method: 'directional' (fmiGetDirectionalDerivative) when the FMU
+        provides it, else 'finite-differences' (central). Columns of Integer/Boolean inputs
+        and rows of Integer/Boolean outputs are zero.
+        """
+        if self._mode in ("new", "instantiated", "terminated"):
+            raise FMUError(self.name, "jacobians", _ERROR, self.time, (),
+                           f"the FMU is {self._mode}; call setup() (or run a simulation) first")
+        t = self.time
+        if self._mode == "initialization":
+            self._exit_initialization(t)
+        ins = [s for s in self._in_signals if s.kind == REAL]
+        outs = [s for s in self._out_signals if s.kind == REAL]
+        nu, ny, nx = len(self.u), len(self.y), self.nx
+        A, B = np.zeros((nx, nx)), np.zeros((nx, nu))
+        C, D = np.zeros((ny, nx)), np.zeros((ny, nu))
+        self._write_inputs(t)
+        if self.kind == "me":
+            self._set_point(t, self._x)
+        if self.provides_directional:
+            method = "directional"
+            self._directional(t, ins, outs, A, B, C, D)
+        else:
+            method = "finite-differences"
+            self._finite_differences(t, ins, outs, A, B, C, D)
+        if self.kind == "cs":
+            return np.zeros((0, 0)), np.zeros((0, nu)), np.zeros((ny, 0)), D, method
+        return A, B, C, D, method
+
+    def _directional(self, t, ins, outs, A, B, C, D):
+        f = self._fmu
+        der_vrs = [d.variable.valueReference for d in self.model_description.derivatives] \
+            if self.kind == "me" else []
+        out_vrs = [s.vr for s in outs]
+        unknowns = der_vrs + out_vrs
+        knowns = ([(v.valueReference, None) for v in self._states]
+                  + [(s.vr, s) for s in ins])
+        for col, (vr, sig) in enumerate(knowns):
+            if not unknowns:
+                break
+            column = np.array(self._call(t, f.getDirectionalDerivative, unknowns, [vr], [1.0]))
+            in_scale = sig.unit.scale if sig is not None else 1.0
+            dder, dout = column[: len(der_vrs)] / in_scale, column[len(der_vrs):] / in_scale
+            out_rows = [s.index for s in outs]
+            scales = np.array([s.unit.scale for s in outs])
+            if sig is None:
+                A[:, col] = dder
+                C[out_rows, col] = scales * dout
+            else:
+                B[:, sig.index] = dder
+                D[out_rows, sig.index] = scales * dout
+
+    def _finite_differences(self, t, ins, outs, A, B, C, D):
+        rows = [s.index for s in outs]
+        x0, u0 = self._x.copy(), self.u.copy()
+
+        def evaluate(x, u):
+            self.u[:] = u
+            self._write_inputs(t)
+            if self.kind == "me":
+                dx = self._derivatives(t, x)
+            else:
+                dx = np.zeros(0)
+            self._read_outputs(t)
+            return dx, self.y[rows].copy()
+
+        try:
+            for i in range(self.nx):
+                step = 1e-6 * max(1.0, abs(x0[i]))
+                xp, xm = x0.copy(), x0.copy()
+                xp[i] += step
+                xm[i] -= step
+                (fp, gp), (fm, gm) = evaluate(xp, u0), evaluate(xm, u0)
+                A[:, i] = (fp - fm) / (2 * step)
+                C[rows, i] = (gp - gm) / (2 * step)
+            for sig in ins:
+                j = sig.index
+                step = 1e-6 * max(1.0, abs(u0[j]))
+                up, um = u0.copy(), u0.copy()
+                up[j] += step
+                um[j] -= step
+                (fp, gp), (fm, gm) = evaluate(x0, up), evaluate(x0, um)
+                B[:, j] = (fp - fm) / (2 * step)
+                D[rows, j] = (gp - gm) / (2 * step)
+        finally:
+            self.u[:] = u0
+            self._write_inputs(t)
+            if self.kind == "me":
+                self._set_point(t, x0)
+            self._read_outputs(t)
+
+    def __repr__(self) -> str:
+        kind = "co-simulation" if self.kind == "cs" else "model exchange"
+        return f"FMUComponent({self.name!r}, {self.path.name}, FMI {self.fmi_version}, {kind})"
+
+
+class _Snapshot:
+    """An FMU state plus the component's own bookkeeping; freed with ``free()``."""
+
+    def __init__(self, comp: FMUComponent, pointer):
+        self._comp, self.pointer = comp, pointer
+        self.time, self.mode = comp.time, comp._mode
+        self.x, self.next_event = comp._x.copy(), comp._next_event
+
+    def free(self):
+        if self.pointer is not None and self._comp._mode not in ("fatal", "closed"):
+            f = self._comp._fmu
+            try:
+                (f.freeFMUstate if self._comp.fmi_version == 2 else f.freeFMUState)(self.pointer)
+            except FMICallException:
+                pass
+        self.pointer = None
+
+
+def _release(fmu, unzipdir):
+    try:
+        if fmu.component:
+            fmu.freeInstance()
+        else:
+            fmu.freeLibrary()
+    except Exception:  # the instance may be unusable after Fatal; the files go regardless
+        pass
+    shutil.rmtree(unzipdir, ignore_errors=True)
+
+
+__all__ = ["load", "FMUComponent", "read_description"]

@@ -1,0 +1,592 @@
+/* FMI 2.0 co-simulation interface over the skidsteer-cosim runtime.
+   Every call checks the instance's state machine; a call in the wrong state returns
+   fmi2Error and logs why through the host's logger. No global mutable state. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "sk_runtime.h"
+#include "sk_guid.h"
+
+/* states of the FMI 2.0 co-simulation state machine (spec section 4.2.4) */
+/* S_EVENT and S_CONT: model exchange event and continuous-time modes (section 3.2.1) */
+enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16, S_FATAL = 32,
+       S_EVENT = 64, S_CONT = 128 };
+#define S_RUNNING (S_STEP | S_EVENT | S_CONT)
+#define S_ANY_BUT_FATAL (S_INSTANTIATED | S_INIT | S_RUNNING | S_TERMINATED | S_ERROR)
+#define S_READABLE (S_INIT | S_RUNNING | S_TERMINATED | S_ERROR)
+
+typedef struct {
+    SkModel m;
+    fmi2CallbackFunctions cb;
+    char name[128];
+    int state;
+    int logging;
+    int model_exchange;
+    double start_time;
+} Instance;
+
+static const char *state_name(int s)
+{
+    switch (s) {
+    case S_INSTANTIATED: return "instantiated";
+    case S_INIT: return "initialization mode";
+    case S_STEP: return "step mode";
+    case S_TERMINATED: return "terminated";
+    case S_ERROR: return "error";
+    case S_EVENT: return "event mode";
+    case S_CONT: return "continuous-time mode";
+    default: return "fatal";
+    }
+}
+
+static void logf_(Instance *c, fmi2Status status, const char *category, const char *fmt, ...)
+{
+    char text[768];
+    va_list ap;
+    if (!c || !c->cb.logger)
+        return;
+    if (status == fmi2OK && !c->logging)
+        return;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    /* the message goes through "%s": it may contain '%' and must not be a format */
+    c->cb.logger(c->cb.componentEnvironment, c->name, status, category, "%s", text);
+}
+
+/* the instance if the call is allowed in its state, else NULL (with the reason logged) */
+static Instance *allowed(fmi2Component comp, const char *fn, int states)
+{
+    Instance *c = (Instance *)comp;
+    if (!c)
+        return NULL;
+    if (!(c->state & states)) {
+        logf_(c, fmi2Error, "logStatusError", "%s is not allowed in state '%s'", fn,
+              state_name(c->state));
+        return NULL;
+    }
+    logf_(c, fmi2OK, "logCalls", "%s", fn);
+    return c;
+}
+
+static fmi2Status from_runtime(Instance *c, int status, const char *fn)
+{
+    if (status == SK_OK)
+        return fmi2OK;
+    logf_(c, fmi2Error, "logStatusError", "%s: %s", fn, c->m.msg);
+    if (status == SK_NONFINITE) {
+        c->state = S_ERROR;
+        c->m.dirty = 0; /* reads now return the values as they were at the failure */
+    }
+    return fmi2Error;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    Instance *c = allowed(comp, "fmi2SetDebugLogging", S_ANY_BUT_FATAL);
+    (void)nCategories; (void)categories;
+    if (!c) return fmi2Error;
+    c->logging = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    Instance *c;
+    (void)fmuResourceLocation; (void)visible;
+    if (!functions || !functions->allocateMemory || !functions->freeMemory)
+        return NULL;
+    c = (Instance *)functions->allocateMemory(1, sizeof(Instance));
+    if (!c)
+        return NULL;
+    memset(c, 0, sizeof *c);
+    c->cb = *functions;
+    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "?");
+    c->logging = loggingOn ? 1 : 0;
+    if (fmuType != fmi2CoSimulation && !(SK_MODEL_EXCHANGE && fmuType == fmi2ModelExchange)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2Instantiate: %s was exported for "
+              "co-simulation only", SK_MODEL_NAME);
+        functions->freeMemory(c);
+        return NULL;
+    }
+    c->model_exchange = fmuType == fmi2ModelExchange;
+    if (!fmuGUID || strcmp(fmuGUID, SK_GUID) != 0) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2Instantiate: GUID %s does not match this "
+              "binary's %s", fmuGUID ? fmuGUID : "(null)", SK_GUID);
+        functions->freeMemory(c);
+        return NULL;
+    }
+    sk_init(&c->m, 0.0);
+    c->state = S_INSTANTIATED;
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component comp)
+{
+    Instance *c = (Instance *)comp;
+    if (c)
+        c->cb.freeMemory(c);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance *c = allowed(comp, "fmi2SetupExperiment", S_INSTANTIATED);
+    (void)toleranceDefined; (void)tolerance;
+    if (!c) return fmi2Error;
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetupExperiment: bad times start %g, stop %g",
+              startTime, stopTime);
+        return fmi2Error;
+    }
+    c->start_time = startTime;
+    c->m.time = startTime;
+    c->m.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2EnterInitializationMode", S_INSTANTIATED);
+    if (!c) return fmi2Error;
+    c->state = S_INIT;
+    c->m.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2ExitInitializationMode", S_INIT);
+    int status;
+    if (!c) return fmi2Error;
+    c->m.dirty = 1;
+    status = sk_refresh(&c->m); /* states from the final *_start values, outputs at start */
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi2ExitInitializationMode");
+    c->m.running = 1;
+    c->state = c->model_exchange ? S_EVENT : S_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2Terminate", S_RUNNING | S_ERROR);
+    if (!c) return fmi2Error;
+    c->state = S_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2Reset", S_ANY_BUT_FATAL);
+    if (!c) return fmi2Error;
+    sk_init(&c->m, 0.0);
+    c->start_time = 0.0;
+    c->state = S_INSTANTIATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[])
+{
+    Instance *c = allowed(comp, "fmi2GetReal", S_READABLE);
+    if (!c) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetReal: null array");
+        return fmi2Error;
+    }
+    return from_runtime(c, sk_get_real(&c->m, vr, nvr, value), "fmi2GetReal");
+}
+
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[])
+{
+    Instance *c = allowed(comp, "fmi2SetReal", S_INSTANTIATED | S_INIT | S_RUNNING);
+    if (!c) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetReal: null array");
+        return fmi2Error;
+    }
+    return from_runtime(c, sk_set_real(&c->m, vr, nvr, value, !(c->state & S_RUNNING)),
+                        "fmi2SetReal");
+}
+
+static fmi2Status no_variables(fmi2Component comp, const char *fn, int states, size_t nvr)
+{
+    Instance *c = allowed(comp, fn, states);
+    if (!c) return fmi2Error;
+    if (nvr > 0) {
+        logf_(c, fmi2Error, "logStatusError", "%s: %s has Real variables only", fn, SK_MODEL_NAME);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2GetInteger", S_READABLE, nvr); }
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2GetBoolean", S_READABLE, nvr); }
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2GetString", S_READABLE, nvr); }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2SetInteger", S_INSTANTIATED | S_INIT | S_RUNNING, nvr); }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2SetBoolean", S_INSTANTIATED | S_INIT | S_RUNNING, nvr); }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{ (void)vr; (void)value; return no_variables(c, "fmi2SetString", S_INSTANTIATED | S_INIT | S_RUNNING, nvr); }
+
+/* ---- FMU state ---- */
+typedef struct {
+    SkModel m;
+    int state;
+} Snapshot;
+
+fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
+{
+    Instance *c = allowed(comp, "fmi2GetFMUstate", S_ANY_BUT_FATAL);
+    Snapshot *s;
+    if (!c) return fmi2Error;
+    if (!FMUstate) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetFMUstate: null pointer");
+        return fmi2Error;
+    }
+    s = (Snapshot *)*FMUstate;
+    if (!s) {
+        s = (Snapshot *)c->cb.allocateMemory(1, sizeof(Snapshot));
+        if (!s) {
+            logf_(c, fmi2Error, "logStatusError", "fmi2GetFMUstate: out of memory");
+            return fmi2Error;
+        }
+    }
+    s->m = c->m;
+    s->state = c->state;
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
+{
+    Instance *c = allowed(comp, "fmi2SetFMUstate", S_ANY_BUT_FATAL);
+    Snapshot *s = (Snapshot *)FMUstate;
+    if (!c) return fmi2Error;
+    if (!s || s->m.magic != SK_MAGIC) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetFMUstate: not a state of this FMU");
+        return fmi2Error;
+    }
+    c->m = s->m;
+    c->state = s->state;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
+{
+    Instance *c = allowed(comp, "fmi2FreeFMUstate", S_ANY_BUT_FATAL);
+    if (!c) return fmi2Error;
+    if (FMUstate && *FMUstate) {
+        c->cb.freeMemory(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size)
+{
+    Instance *c = allowed(comp, "fmi2SerializedFMUstateSize", S_ANY_BUT_FATAL);
+    (void)FMUstate;
+    if (!c) return fmi2Error;
+    *size = sk_serialized_size();
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte data[],
+                                 size_t size)
+{
+    Instance *c = allowed(comp, "fmi2SerializeFMUstate", S_ANY_BUT_FATAL);
+    Snapshot *s = (Snapshot *)FMUstate;
+    if (!c) return fmi2Error;
+    if (!s || s->m.magic != SK_MAGIC || size < sk_serialized_size()) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SerializeFMUstate: bad state or buffer of "
+              "%lu bytes (need %lu)", (unsigned long)size, (unsigned long)sk_serialized_size());
+        return fmi2Error;
+    }
+    sk_serialize(&s->m, s->state, data);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate)
+{
+    Instance *c = allowed(comp, "fmi2DeSerializeFMUstate", S_ANY_BUT_FATAL);
+    Snapshot tmp, *s;
+    if (!c) return fmi2Error;
+    tmp.m = c->m;
+    if (!serializedState || !FMUstate ||
+        sk_deserialize(&tmp.m, &tmp.state, serializedState, size) != SK_OK) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2DeSerializeFMUstate: %s",
+              serializedState && FMUstate ? tmp.m.msg : "null pointer");
+        return fmi2Error;
+    }
+    s = (Snapshot *)*FMUstate;
+    if (!s)
+        s = (Snapshot *)c->cb.allocateMemory(1, sizeof(Snapshot));
+    if (!s) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
+    }
+    *s = tmp;
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    Instance *c = allowed(comp, "fmi2GetDirectionalDerivative", S_INIT | S_RUNNING | S_TERMINATED);
+    if (!c) return fmi2Error;
+    return from_runtime(c, sk_directional_derivative(&c->m, vUnknown_ref, nUnknown, vKnown_ref,
+                                                     nKnown, dvKnown, dvUnknown),
+                        "fmi2GetDirectionalDerivative");
+}
+
+/* ---- co-simulation ---- */
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[], const fmi2Real value[])
+{
+    Instance *c = allowed(comp, "fmi2SetRealInputDerivatives", S_INIT | S_STEP);
+    (void)vr; (void)order; (void)value;
+    if (!c) return fmi2Error;
+    if (nvr > 0) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetRealInputDerivatives: not supported "
+              "(canInterpolateInputs = false)");
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[], fmi2Real value[])
+{
+    Instance *c = allowed(comp, "fmi2GetRealOutputDerivatives", S_STEP | S_TERMINATED | S_ERROR);
+    (void)vr; (void)order; (void)value;
+    if (!c) return fmi2Error;
+    if (nvr > 0) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetRealOutputDerivatives: not supported "
+              "(maxOutputDerivativeOrder = 0)");
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance *c = allowed(comp, "fmi2DoStep", S_STEP);
+    double t = currentCommunicationPoint, h = communicationStepSize;
+    int n, status;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi2Error;
+    if (!isfinite(t) || fabs(t - c->m.time) > 1e-9 * (1.0 + fabs(t))) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2DoStep: communication point %.17g s is not "
+              "the FMU's time %.17g s", t, c->m.time);
+        return fmi2Error;
+    }
+    status = sk_substeps(&c->m, h, &n);
+    if (status == SK_OK)
+        status = sk_advance(&c->m, t, h, n, t + h);
+    return from_runtime(c, status, "fmi2DoStep");
+}
+
+fmi2Status fmi2CancelStep(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2CancelStep", S_STEP);
+    if (!c) return fmi2Error;
+    logf_(c, fmi2Error, "logStatusError", "fmi2CancelStep: doStep always completes "
+          "synchronously; nothing to cancel");
+    return fmi2Error;
+}
+
+static fmi2Status no_status(fmi2Component comp, const char *fn)
+{
+    Instance *c = allowed(comp, fn, S_STEP | S_TERMINATED | S_ERROR);
+    if (!c) return fmi2Error;
+    logf_(c, fmi2Discard, "logStatusError", "%s: doStep is synchronous; no status to report", fn);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{ (void)s; (void)value; return no_status(c, "fmi2GetStatus"); }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance *inst = allowed(c, "fmi2GetRealStatus", S_STEP | S_TERMINATED | S_ERROR);
+    if (!inst) return fmi2Error;
+    if (s == fmi2LastSuccessfulTime && value) {
+        *value = inst->m.time;
+        return fmi2OK;
+    }
+    return no_status(c, "fmi2GetRealStatus");
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{ (void)s; (void)value; return no_status(c, "fmi2GetIntegerStatus"); }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{ (void)s; (void)value; return no_status(c, "fmi2GetBooleanStatus"); }
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{ (void)s; (void)value; return no_status(c, "fmi2GetStringStatus"); }
+
+/* ---- model exchange (instances created with fmi2ModelExchange) ---- */
+#define S_ME_READ (S_INIT | S_EVENT | S_CONT | S_TERMINATED | S_ERROR)
+
+fmi2Status fmi2EnterEventMode(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2EnterEventMode", S_EVENT | S_CONT);
+    if (!c) return fmi2Error;
+    c->state = S_EVENT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info)
+{
+    Instance *c = allowed(comp, "fmi2NewDiscreteStates", S_EVENT);
+    if (!c) return fmi2Error;
+    if (info) { /* no discrete states, no time events: nothing ever changes at an event */
+        info->newDiscreteStatesNeeded = fmi2False;
+        info->terminateSimulation = fmi2False;
+        info->nominalsOfContinuousStatesChanged = fmi2False;
+        info->valuesOfContinuousStatesChanged = fmi2False;
+        info->nextEventTimeDefined = fmi2False;
+        info->nextEventTime = 0.0;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp)
+{
+    Instance *c = allowed(comp, "fmi2EnterContinuousTimeMode", S_EVENT);
+    if (!c) return fmi2Error;
+    c->state = S_CONT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
+{
+    Instance *c = allowed(comp, "fmi2CompletedIntegratorStep", S_CONT);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi2Error;
+    if (enterEventMode) *enterEventMode = fmi2False;
+    if (terminateSimulation) *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time)
+{
+    Instance *c = allowed(comp, "fmi2SetTime", S_EVENT | S_CONT);
+    if (!c) return fmi2Error;
+    if (!isfinite(time)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetTime: time %g is not finite", time);
+        return fmi2Error;
+    }
+    c->m.time = time;
+    c->m.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx)
+{
+    Instance *c = allowed(comp, "fmi2SetContinuousStates", S_EVENT | S_CONT);
+    size_t i;
+    if (!c) return fmi2Error;
+    if (nx != (size_t)SK_NX || (nx > 0 && !x)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetContinuousStates: %lu states given, %s "
+              "has %d", (unsigned long)nx, SK_MODEL_NAME, SK_NX);
+        return fmi2Error;
+    }
+    for (i = 0; i < nx; i++) {
+        if (!isfinite(x[i])) {
+            logf_(c, fmi2Error, "logStatusError", "fmi2SetContinuousStates: %s = %g is not "
+                  "finite", sk_var_name[sk_x_vr[i]], x[i]);
+            return fmi2Error;
+        }
+    }
+    for (i = 0; i < nx; i++)
+        c->m.X[i] = x[i];
+    c->m.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx)
+{
+    Instance *c = allowed(comp, "fmi2GetDerivatives", S_ME_READ);
+    size_t i;
+    int status;
+    if (!c) return fmi2Error;
+    if (nx != (size_t)SK_NX || (nx > 0 && !derivatives)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetDerivatives: %lu asked, %s has %d states",
+              (unsigned long)nx, SK_MODEL_NAME, SK_NX);
+        return fmi2Error;
+    }
+    status = sk_derivatives(&c->m);
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi2GetDerivatives");
+    for (i = 0; i < nx; i++)
+        derivatives[i] = c->m.DX[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni)
+{
+    Instance *c = allowed(comp, "fmi2GetEventIndicators", S_ME_READ);
+    (void)eventIndicators;
+    if (!c) return fmi2Error;
+    if (ni != 0) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetEventIndicators: %s has no event "
+              "indicators, %lu asked", SK_MODEL_NAME, (unsigned long)ni);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)
+{
+    Instance *c = allowed(comp, "fmi2GetContinuousStates", S_ME_READ);
+    size_t i;
+    int status;
+    if (!c) return fmi2Error;
+    if (nx != (size_t)SK_NX || (nx > 0 && !x)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetContinuousStates: %lu asked, %s has %d",
+              (unsigned long)nx, SK_MODEL_NAME, SK_NX);
+        return fmi2Error;
+    }
+    status = sk_refresh(&c->m); /* in initialization mode: states from the *_start values */
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi2GetContinuousStates");
+    for (i = 0; i < nx; i++)
+        x[i] = c->m.X[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[], size_t nx)
+{
+    Instance *c = allowed(comp, "fmi2GetNominalsOfContinuousStates", S_INSTANTIATED | S_ME_READ);
+    size_t i;
+    if (!c) return fmi2Error;
+    if (nx != (size_t)SK_NX || (nx > 0 && !x_nominal)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetNominalsOfContinuousStates: %lu asked, "
+              "%s has %d", (unsigned long)nx, SK_MODEL_NAME, SK_NX);
+        return fmi2Error;
+    }
+    for (i = 0; i < nx; i++)
+        x_nominal[i] = sk_x_nominal[i];
+    return fmi2OK;
+}

@@ -1,0 +1,665 @@
+/* FMI 3.0 co-simulation interface over the skidsteer-cosim runtime.
+   Every call checks the instance's state machine; a call in the wrong state returns
+   fmi3Error and logs why through logMessage. Model exchange, scheduled execution, clocks
+   and event mode are not provided: those calls return fmi3Error with a message. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "sk_runtime.h"
+#include "sk_guid.h"
+
+enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16 };
+#define S_ANY (S_INSTANTIATED | S_INIT | S_STEP | S_TERMINATED | S_ERROR)
+#define S_READABLE (S_INIT | S_STEP | S_TERMINATED | S_ERROR)
+
+typedef struct {
+    SkModel m;
+    fmi3InstanceEnvironment env;
+    fmi3LogMessageCallback log;
+    char name[128];
+    int state;
+    int logging;
+} Instance;
+
+static const char *state_name(int s)
+{
+    switch (s) {
+    case S_INSTANTIATED: return "instantiated";
+    case S_INIT: return "initialization mode";
+    case S_STEP: return "step mode";
+    case S_TERMINATED: return "terminated";
+    default: return "error";
+    }
+}
+
+static void logf_(Instance *c, fmi3Status status, const char *category, const char *fmt, ...)
+{
+    char text[768];
+    va_list ap;
+    if (!c || !c->log)
+        return;
+    if (status == fmi3OK && !c->logging)
+        return;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    c->log(c->env, status, category, text);
+}
+
+static Instance *allowed(fmi3Instance inst, const char *fn, int states)
+{
+    Instance *c = (Instance *)inst;
+    if (!c)
+        return NULL;
+    if (!(c->state & states)) {
+        logf_(c, fmi3Error, "logStatusError", "%s is not allowed in state '%s'", fn,
+              state_name(c->state));
+        return NULL;
+    }
+    logf_(c, fmi3OK, "logCalls", "%s", fn);
+    return c;
+}
+
+static fmi3Status from_runtime(Instance *c, int status, const char *fn)
+{
+    if (status == SK_OK)
+        return fmi3OK;
+    logf_(c, fmi3Error, "logStatusError", "%s: %s", fn, c->m.msg);
+    if (status == SK_NONFINITE) {
+        c->state = S_ERROR;
+        c->m.dirty = 0; /* reads now return the values as they were at the failure */
+    }
+    return fmi3Error;
+}
+
+static fmi3Status unsupported(fmi3Instance inst, const char *fn)
+{
+    Instance *c = allowed(inst, fn, S_ANY);
+    if (c)
+        logf_(c, fmi3Error, "logStatusError", "%s is not supported by %s (co-simulation without "
+              "event mode, clocks or model exchange)", fn, SK_MODEL_NAME);
+    return fmi3Error;
+}
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[])
+{
+    Instance *c = allowed(instance, "fmi3SetDebugLogging", S_ANY);
+    (void)nCategories; (void)categories;
+    if (!c) return fmi3Error;
+    c->logging = loggingOn ? 1 : 0;
+    return fmi3OK;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   SK_MODEL_NAME " supports co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    Instance *c;
+    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate;
+    if (!instantiationToken || strcmp(instantiationToken, SK_GUID) != 0) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "instantiation token does not match this binary's " SK_GUID);
+        return NULL;
+    }
+    if (eventModeUsed) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       SK_MODEL_NAME " has no event mode (hasEventMode = false)");
+        return NULL;
+    }
+    c = (Instance *)calloc(1, sizeof(Instance));
+    if (!c)
+        return NULL;
+    c->env = instanceEnvironment;
+    c->log = logMessage;
+    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "?");
+    c->logging = loggingOn ? 1 : 0;
+    sk_init(&c->m, 0.0);
+    c->state = S_INSTANTIATED;
+    return c;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
+                                               fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption)
+{
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   SK_MODEL_NAME " supports co-simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance)
+{
+    free(instance);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+{
+    Instance *c = allowed(instance, "fmi3EnterInitializationMode", S_INSTANTIATED);
+    (void)toleranceDefined; (void)tolerance;
+    if (!c) return fmi3Error;
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3EnterInitializationMode: bad times start "
+              "%g, stop %g", startTime, stopTime);
+        return fmi3Error;
+    }
+    c->m.time = startTime;
+    c->m.dirty = 1;
+    c->state = S_INIT;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
+{
+    Instance *c = allowed(instance, "fmi3ExitInitializationMode", S_INIT);
+    int status;
+    if (!c) return fmi3Error;
+    c->m.dirty = 1;
+    status = sk_refresh(&c->m);
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi3ExitInitializationMode");
+    c->m.running = 1;
+    c->state = S_STEP;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance)
+{ return unsupported(instance, "fmi3EnterEventMode"); }
+
+fmi3Status fmi3Terminate(fmi3Instance instance)
+{
+    Instance *c = allowed(instance, "fmi3Terminate", S_STEP | S_ERROR);
+    if (!c) return fmi3Error;
+    c->state = S_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance)
+{
+    Instance *c = allowed(instance, "fmi3Reset", S_ANY);
+    if (!c) return fmi3Error;
+    sk_init(&c->m, 0.0);
+    c->state = S_INSTANTIATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues)
+{
+    Instance *c = allowed(instance, "fmi3GetFloat64", S_READABLE);
+    if (!c) return fmi3Error;
+    if (nValues != nValueReferences || (nValues > 0 && (!valueReferences || !values))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetFloat64: %lu values for %lu scalar "
+              "references", (unsigned long)nValues, (unsigned long)nValueReferences);
+        return fmi3Error;
+    }
+    return from_runtime(c, sk_get_real(&c->m, valueReferences, nValueReferences, values),
+                        "fmi3GetFloat64");
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
+{
+    Instance *c = allowed(instance, "fmi3SetFloat64", S_INSTANTIATED | S_INIT | S_STEP);
+    if (!c) return fmi3Error;
+    if (nValues != nValueReferences || (nValues > 0 && (!valueReferences || !values))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3SetFloat64: %lu values for %lu scalar "
+              "references", (unsigned long)nValues, (unsigned long)nValueReferences);
+        return fmi3Error;
+    }
+    return from_runtime(c, sk_set_real(&c->m, valueReferences, nValueReferences, values,
+                                       c->state != S_STEP), "fmi3SetFloat64");
+}
+
+/* all variables are Float64: other types exist for no value reference */
+static fmi3Status no_variables(fmi3Instance instance, const char *fn, int states, size_t n)
+{
+    Instance *c = allowed(instance, fn, states);
+    if (!c) return fmi3Error;
+    if (n > 0) {
+        logf_(c, fmi3Error, "logStatusError", "%s: %s has Float64 variables only", fn,
+              SK_MODEL_NAME);
+        return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+#define SK_GETTER(NAME, TYPE) \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                    size_t nValueReferences, TYPE values[], size_t nValues) \
+    { (void)valueReferences; (void)values; (void)nValues; \
+      return no_variables(instance, #NAME, S_READABLE, nValueReferences); }
+#define SK_SETTER(NAME, TYPE) \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                    size_t nValueReferences, const TYPE values[], size_t nValues) \
+    { (void)valueReferences; (void)values; (void)nValues; \
+      return no_variables(instance, #NAME, S_INSTANTIATED | S_INIT | S_STEP, nValueReferences); }
+
+SK_GETTER(fmi3GetFloat32, fmi3Float32)
+SK_GETTER(fmi3GetInt8, fmi3Int8)
+SK_GETTER(fmi3GetUInt8, fmi3UInt8)
+SK_GETTER(fmi3GetInt16, fmi3Int16)
+SK_GETTER(fmi3GetUInt16, fmi3UInt16)
+SK_GETTER(fmi3GetInt32, fmi3Int32)
+SK_GETTER(fmi3GetUInt32, fmi3UInt32)
+SK_GETTER(fmi3GetInt64, fmi3Int64)
+SK_GETTER(fmi3GetUInt64, fmi3UInt64)
+SK_GETTER(fmi3GetBoolean, fmi3Boolean)
+SK_GETTER(fmi3GetString, fmi3String)
+SK_SETTER(fmi3SetFloat32, fmi3Float32)
+SK_SETTER(fmi3SetInt8, fmi3Int8)
+SK_SETTER(fmi3SetUInt8, fmi3UInt8)
+SK_SETTER(fmi3SetInt16, fmi3Int16)
+SK_SETTER(fmi3SetUInt16, fmi3UInt16)
+SK_SETTER(fmi3SetInt32, fmi3Int32)
+SK_SETTER(fmi3SetUInt32, fmi3UInt32)
+SK_SETTER(fmi3SetInt64, fmi3Int64)
+SK_SETTER(fmi3SetUInt64, fmi3UInt64)
+SK_SETTER(fmi3SetBoolean, fmi3Boolean)
+SK_SETTER(fmi3SetString, fmi3String)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
+                         size_t nValues)
+{
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    return no_variables(instance, "fmi3GetBinary", S_READABLE, nValueReferences);
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues)
+{
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    return no_variables(instance, "fmi3SetBinary", S_INSTANTIATED | S_INIT | S_STEP,
+                        nValueReferences);
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Clock values[])
+{
+    (void)valueReferences; (void)values;
+    return no_variables(instance, "fmi3GetClock", S_READABLE, nValueReferences);
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Clock values[])
+{
+    (void)valueReferences; (void)values;
+    return no_variables(instance, "fmi3SetClock", S_INSTANTIATED | S_INIT | S_STEP,
+                        nValueReferences);
+}
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
+                                               fmi3ValueReference valueReference,
+                                               size_t *nDependencies)
+{
+    (void)valueReference; (void)nDependencies;
+    return unsupported(instance, "fmi3GetNumberOfVariableDependencies (see ModelStructure)");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[], size_t nDependencies)
+{
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
+    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
+    return unsupported(instance, "fmi3GetVariableDependencies (see ModelStructure)");
+}
+
+/* ---- FMU state ---- */
+typedef struct {
+    SkModel m;
+    int state;
+} Snapshot;
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
+{
+    Instance *c = allowed(instance, "fmi3GetFMUState", S_ANY);
+    Snapshot *s;
+    if (!c) return fmi3Error;
+    if (!FMUState) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetFMUState: null pointer");
+        return fmi3Error;
+    }
+    s = (Snapshot *)*FMUState;
+    if (!s && !(s = (Snapshot *)malloc(sizeof(Snapshot)))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetFMUState: out of memory");
+        return fmi3Error;
+    }
+    s->m = c->m;
+    s->state = c->state;
+    *FMUState = s;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
+{
+    Instance *c = allowed(instance, "fmi3SetFMUState", S_ANY);
+    Snapshot *s = (Snapshot *)FMUState;
+    if (!c) return fmi3Error;
+    if (!s || s->m.magic != SK_MAGIC) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3SetFMUState: not a state of this FMU");
+        return fmi3Error;
+    }
+    c->m = s->m;
+    c->state = s->state;
+    return fmi3OK;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
+{
+    Instance *c = allowed(instance, "fmi3FreeFMUState", S_ANY);
+    if (!c) return fmi3Error;
+    if (FMUState) {
+        free(*FMUState);
+        *FMUState = NULL;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
+{
+    Instance *c = allowed(instance, "fmi3SerializedFMUStateSize", S_ANY);
+    (void)FMUState;
+    if (!c) return fmi3Error;
+    *size = sk_serialized_size();
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                 fmi3Byte serializedState[], size_t size)
+{
+    Instance *c = allowed(instance, "fmi3SerializeFMUState", S_ANY);
+    Snapshot *s = (Snapshot *)FMUState;
+    if (!c) return fmi3Error;
+    if (!s || s->m.magic != SK_MAGIC || size < sk_serialized_size()) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3SerializeFMUState: bad state or buffer of "
+              "%lu bytes (need %lu)", (unsigned long)size, (unsigned long)sk_serialized_size());
+        return fmi3Error;
+    }
+    sk_serialize(&s->m, s->state, (char *)serializedState);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *FMUState)
+{
+    Instance *c = allowed(instance, "fmi3DeserializeFMUState", S_ANY);
+    Snapshot tmp, *s;
+    if (!c) return fmi3Error;
+    tmp.m = c->m;
+    if (!serializedState || !FMUState ||
+        sk_deserialize(&tmp.m, &tmp.state, (const char *)serializedState, size) != SK_OK) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3DeserializeFMUState: %s",
+              serializedState && FMUState ? tmp.m.msg : "null pointer");
+        return fmi3Error;
+    }
+    s = (Snapshot *)*FMUState;
+    if (!s && !(s = (Snapshot *)malloc(sizeof(Snapshot)))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3DeserializeFMUState: out of memory");
+        return fmi3Error;
+    }
+    *s = tmp;
+    *FMUState = s;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[],
+                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    Instance *c = allowed(instance, "fmi3GetDirectionalDerivative", S_INIT | S_STEP | S_TERMINATED);
+    if (!c) return fmi3Error;
+    if (nSeed != nKnowns || nSensitivity != nUnknowns) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetDirectionalDerivative: %lu seeds for %lu "
+              "knowns, %lu sensitivities for %lu unknowns", (unsigned long)nSeed,
+              (unsigned long)nKnowns, (unsigned long)nSensitivity, (unsigned long)nUnknowns);
+        return fmi3Error;
+    }
+    return from_runtime(c, sk_directional_derivative(&c->m, unknowns, nUnknowns, knowns, nKnowns,
+                                                     seed, sensitivity),
+                        "fmi3GetDirectionalDerivative");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[],
+                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                    fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    return unsupported(instance, "fmi3GetAdjointDerivative");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance)
+{ return unsupported(instance, "fmi3EnterConfigurationMode"); }
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance)
+{ return unsupported(instance, "fmi3ExitConfigurationMode"); }
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
+    return unsupported(instance, "fmi3GetIntervalDecimal");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    (void)qualifiers;
+    return unsupported(instance, "fmi3GetIntervalFraction");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    return unsupported(instance, "fmi3GetShiftDecimal");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[],
+                                fmi3UInt64 resolutions[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    return unsupported(instance, "fmi3GetShiftFraction");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)intervals;
+    return unsupported(instance, "fmi3SetIntervalDecimal");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    return unsupported(instance, "fmi3SetIntervalFraction");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    return unsupported(instance, "fmi3SetShiftDecimal");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[])
+{
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    return unsupported(instance, "fmi3SetShiftFraction");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance)
+{ return unsupported(instance, "fmi3EvaluateDiscreteStates"); }
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
+{
+    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
+    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
+    (void)nextEventTimeDefined; (void)nextEventTime;
+    return unsupported(instance, "fmi3UpdateDiscreteStates");
+}
+
+/* ---- model exchange: not provided ---- */
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
+{ return unsupported(instance, "fmi3EnterContinuousTimeMode"); }
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
+{
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    return unsupported(instance, "fmi3CompletedIntegratorStep");
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
+{ (void)time; return unsupported(instance, "fmi3SetTime"); }
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates)
+{
+    (void)continuousStates; (void)nContinuousStates;
+    return unsupported(instance, "fmi3SetContinuousStates");
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates)
+{
+    (void)derivatives; (void)nContinuousStates;
+    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators)
+{
+    (void)eventIndicators; (void)nEventIndicators;
+    return unsupported(instance, "fmi3GetEventIndicators");
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates)
+{
+    (void)continuousStates; (void)nContinuousStates;
+    return unsupported(instance, "fmi3GetContinuousStates");
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates)
+{
+    (void)nominals; (void)nContinuousStates;
+    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
+{ (void)nEventIndicators; return unsupported(instance, "fmi3GetNumberOfEventIndicators"); }
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
+{ (void)nContinuousStates; return unsupported(instance, "fmi3GetNumberOfContinuousStates"); }
+
+/* ---- co-simulation ---- */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance)
+{ return unsupported(instance, "fmi3EnterStepMode"); }
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[],
+                                    fmi3Float64 values[], size_t nValues)
+{
+    (void)valueReferences; (void)orders; (void)values; (void)nValues;
+    if (nValueReferences == 0)
+        return allowed(instance, "fmi3GetOutputDerivatives", S_STEP | S_TERMINATED | S_ERROR)
+            ? fmi3OK : fmi3Error;
+    return unsupported(instance, "fmi3GetOutputDerivatives (maxOutputDerivativeOrder = 0)");
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
+{
+    Instance *c = allowed(instance, "fmi3DoStep", S_STEP);
+    double t = currentCommunicationPoint, h = communicationStepSize;
+    int n, status;
+    fmi3Status result;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi3Error;
+    if (!isfinite(t) || fabs(t - c->m.time) > 1e-9 * (1.0 + fabs(t))) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3DoStep: communication point %.17g s is not "
+              "the FMU's time %.17g s", t, c->m.time);
+        return fmi3Error;
+    }
+    status = sk_substeps(&c->m, h, &n);
+    if (status == SK_OK)
+        status = sk_advance(&c->m, t, h, n, t + h);
+    result = from_runtime(c, status, "fmi3DoStep");
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = result == fmi3OK ? t + h : t;
+    return result;
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime)
+{
+    (void)clockReference; (void)activationTime;
+    return unsupported(instance, "fmi3ActivateModelPartition");
+}

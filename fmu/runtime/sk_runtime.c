@@ -1,0 +1,325 @@
+/* skidsteer-cosim runtime: instance setup, RK4 with outputs re-evaluated at every stage
+   (as cosim.engines.MonolithicEngine), variable access with checks, state serialization. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "sk_runtime.h"
+
+static const char *causality_name(int c)
+{
+    switch (c) {
+    case SK_CAUS_INDEPENDENT: return "the independent variable";
+    case SK_CAUS_PARAMETER: return "a parameter";
+    case SK_CAUS_INPUT: return "an input";
+    case SK_CAUS_OUTPUT: return "an output";
+    default: return "a local variable";
+    }
+}
+
+static int check_vr(SkModel *m, unsigned vr)
+{
+    if (vr >= (unsigned)SK_NVARS) {
+        snprintf(m->msg, sizeof m->msg, "value reference %u does not exist (model %s has %d "
+                 "variables, 0..%d)", vr, SK_MODEL_NAME, SK_NVARS, SK_NVARS - 1);
+        return SK_ERROR;
+    }
+    return SK_OK;
+}
+
+void sk_init(SkModel *m, double start_time)
+{
+    memset(m, 0, sizeof *m);
+    m->magic = SK_MAGIC;
+    m->time = start_time;
+    memcpy(m->P, sk_p_default, sizeof m->P);
+    memcpy(m->U, sk_u_default, sizeof m->U);
+    sk_start(m->P, m->X, m->U);
+    m->running = 0;
+    m->dirty = 1;
+}
+
+static int check_outputs(SkModel *m, double t)
+{
+    for (int i = 0; i < SK_NY; i++) {
+        if (!isfinite(m->Y[i])) {
+            m->fail_kind = SK_FAIL_OUTPUT;
+            m->fail_index = i;
+            m->fail_time = t;
+            m->fail_value = m->Y[i];
+            snprintf(m->msg, sizeof m->msg, "%s is %g at t = %.9g s", sk_var_name[sk_y_vr[i]],
+                     m->Y[i], t);
+            return SK_NONFINITE;
+        }
+    }
+    return SK_OK;
+}
+
+int sk_outputs(SkModel *m, double t)
+{
+    sk_eval_outputs(t, m->X, m->U, m->Y, m->P);
+    return check_outputs(m, t);
+}
+
+int sk_refresh(SkModel *m)
+{
+    int status;
+    if (!m->dirty)
+        return SK_OK;
+    if (!m->running)
+        sk_start(m->P, m->X, m->U);
+    status = sk_outputs(m, m->time);
+    if (status == SK_OK)
+        m->dirty = 0;
+    return status;
+}
+
+/* dx/dt at (t, x): all outputs in schedule order, then the inputs of stateful blocks. */
+static int stage(SkModel *m, double t, const double *x, double *dx)
+{
+    sk_eval_outputs(t, x, m->U, m->Y, m->P);
+    if (check_outputs(m, t) != SK_OK)
+        return SK_NONFINITE;
+    sk_pull_state_inputs(m->U, m->Y);
+    sk_state_derivatives(t, x, m->U, m->P, dx);
+    return SK_OK;
+}
+
+int sk_derivatives(SkModel *m)
+{
+    int status = sk_refresh(m), i;
+    if (status != SK_OK)
+        return status;
+    sk_pull_state_inputs(m->U, m->Y);
+    sk_state_derivatives(m->time, m->X, m->U, m->P, m->DX);
+    for (i = 0; i < SK_NX; i++) {
+        if (!isfinite(m->DX[i])) {
+            m->fail_kind = SK_FAIL_STATE;
+            m->fail_index = i;
+            m->fail_time = m->time;
+            m->fail_value = m->DX[i];
+            snprintf(m->msg, sizeof m->msg, "derivative of %s is %g at t = %.9g s",
+                     sk_var_name[sk_x_vr[i]], m->DX[i], m->time);
+            return SK_NONFINITE;
+        }
+    }
+    return SK_OK;
+}
+
+int sk_substeps(SkModel *m, double h, int *n)
+{
+    double step = m->P[SK_P_STEP], ratio;
+    if (!(h >= 0.0) || !isfinite(h)) {
+        snprintf(m->msg, sizeof m->msg, "communication step %g s must be finite and >= 0", h);
+        return SK_ERROR;
+    }
+    ratio = h / step;
+    if (ratio > 1e9) {
+        snprintf(m->msg, sizeof m->msg, "communication step %g s needs more than 1e9 substeps "
+                 "of solver_step = %g s", h, step);
+        return SK_ERROR;
+    }
+    /* the tolerance keeps h = 3 * step at 3 substeps despite rounding of h / step */
+    *n = (int)ceil(ratio * (1.0 - 1e-12));
+    if (*n < 1)
+        *n = 1;
+    return SK_OK;
+}
+
+int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
+{
+    double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
+    double dt = h / substeps;
+    int i, k;
+    if (SK_NX > 0 && h > 0.0) {
+        for (k = 0; k < substeps; k++) {
+            /* same operation order as cosim.component.rk4_step, so results agree to rounding */
+            double tk = t + k * dt;
+            if (stage(m, tk, X, k1)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
+            if (stage(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];
+            if (stage(m, tk + dt / 2, xs, k3)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt * k3[i];
+            if (stage(m, tk + dt, xs, k4)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+        }
+        for (i = 0; i < SK_NX; i++) {
+            if (!isfinite(X[i])) {
+                m->fail_kind = SK_FAIL_STATE;
+                m->fail_index = i;
+                m->fail_time = t_end;
+                m->fail_value = X[i];
+                snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s",
+                         sk_var_name[sk_x_vr[i]], X[i], t_end);
+                return SK_NONFINITE;
+            }
+        }
+    }
+    m->time = t_end; /* the caller's exact end time, not t + h rounded */
+    m->dirty = 1;
+    return sk_refresh(m);
+}
+
+int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
+{
+    size_t k;
+    int status;
+    for (k = 0; k < n; k++)
+        if (check_vr(m, vr[k]))
+            return SK_ERROR;
+    status = sk_refresh(m);
+    for (k = 0; k < n && status == SK_OK; k++) {
+        if (sk_var_array[vr[k]] == SK_ARRAY_DX) {
+            status = sk_derivatives(m);
+            break; /* all derivatives are computed at once */
+        }
+    }
+    if (status != SK_OK)
+        return status;
+    for (k = 0; k < n; k++) {
+        int i = sk_var_index[vr[k]];
+        switch (sk_var_array[vr[k]]) {
+        case SK_ARRAY_T: values[k] = m->time; break;
+        case SK_ARRAY_P: values[k] = m->P[i]; break;
+        case SK_ARRAY_U: values[k] = m->U[i]; break;
+        case SK_ARRAY_Y: values[k] = m->Y[i]; break;
+        case SK_ARRAY_DX: values[k] = m->DX[i]; break;
+        default: values[k] = m->X[i]; break;
+        }
+    }
+    return SK_OK;
+}
+
+int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params)
+{
+    size_t k;
+    for (k = 0; k < n; k++) { /* check everything first: a failed call changes nothing */
+        unsigned v = vr[k];
+        int caus;
+        if (check_vr(m, v))
+            return SK_ERROR;
+        caus = sk_var_causality[v];
+        if (caus != SK_CAUS_PARAMETER && caus != SK_CAUS_INPUT) {
+            snprintf(m->msg, sizeof m->msg, "%s is %s and cannot be set", sk_var_name[v],
+                     causality_name(caus));
+            return SK_ERROR;
+        }
+        if (caus == SK_CAUS_PARAMETER && !allow_params) {
+            snprintf(m->msg, sizeof m->msg, "parameter %s is fixed: it can only be set before "
+                     "initialization ends", sk_var_name[v]);
+            return SK_ERROR;
+        }
+        if (!isfinite(values[k])) {
+            snprintf(m->msg, sizeof m->msg, "value %g for %s is not finite", values[k],
+                     sk_var_name[v]);
+            return SK_ERROR;
+        }
+        if (caus == SK_CAUS_PARAMETER) {
+            int i = sk_var_index[v], f = sk_p_flags[i];
+            double lo = sk_p_min[i], hi = sk_p_max[i], x = values[k];
+            if (x < lo || ((f & 1) && x == lo) || x > hi || ((f & 2) && x == hi)) {
+                snprintf(m->msg, sizeof m->msg, "parameter %s = %g is out of its range %s%g, "
+                         "%g%s", sk_var_name[v], x, (f & 1) ? "(" : "[", lo, hi,
+                         (f & 2) ? ")" : "]");
+                return SK_ERROR;
+            }
+        }
+    }
+    for (k = 0; k < n; k++) {
+        int i = sk_var_index[vr[k]];
+        if (sk_var_array[vr[k]] == SK_ARRAY_P)
+            m->P[i] = values[k];
+        else
+            m->U[i] = values[k];
+    }
+    if (n > 0)
+        m->dirty = 1;
+    return SK_OK;
+}
+
+int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unknowns,
+                              const unsigned *knowns, size_t n_knowns, const double *seed,
+                              double *sensitivity)
+{
+    double dX[SK_DIM(SK_NX)], dU[SK_DIM(SK_NU)], dY[SK_DIM(SK_NY)];
+    double C[SK_DIM(SK_NCD)], D[SK_DIM(SK_NCD)];
+    size_t k;
+    int status;
+    for (k = 0; k < n_unknowns; k++) {
+        if (check_vr(m, unknowns[k]))
+            return SK_ERROR;
+        if (sk_var_array[unknowns[k]] != SK_ARRAY_Y) {
+            snprintf(m->msg, sizeof m->msg, "directional derivatives are of outputs; %s is %s",
+                     sk_var_name[unknowns[k]], causality_name(sk_var_causality[unknowns[k]]));
+            return SK_ERROR;
+        }
+    }
+    memset(dX, 0, sizeof dX);
+    memset(dU, 0, sizeof dU);
+    for (k = 0; k < n_knowns; k++) {
+        unsigned v = knowns[k];
+        if (check_vr(m, v))
+            return SK_ERROR;
+        if (sk_var_causality[v] == SK_CAUS_INPUT)
+            dU[sk_var_index[v]] += seed[k];
+        else if (sk_var_array[v] == SK_ARRAY_X)
+            dX[sk_var_index[v]] += seed[k];
+        else {
+            snprintf(m->msg, sizeof m->msg, "directional derivatives are with respect to inputs "
+                     "or states; %s is %s", sk_var_name[v], causality_name(sk_var_causality[v]));
+            return SK_ERROR;
+        }
+    }
+    status = sk_refresh(m);
+    if (status != SK_OK)
+        return status;
+    memset(dY, 0, sizeof dY);
+    sk_directional(m->time, m->X, m->U, m->P, m->Y, dX, dU, dY, C, D);
+    for (k = 0; k < n_unknowns; k++)
+        sensitivity[k] = dY[sk_var_index[unknowns[k]]];
+    return SK_OK;
+}
+
+/* A serialized state: this header, then the SkModel bytes. The counts tie it to the model. */
+typedef struct {
+    unsigned magic, model_size;
+    int machine_state, nvars, np, nx, nu, ny;
+} SkHeader;
+
+size_t sk_serialized_size(void)
+{
+    return sizeof(SkHeader) + sizeof(SkModel);
+}
+
+void sk_serialize(const SkModel *m, int machine_state, char *out)
+{
+    SkHeader h;
+    memset(&h, 0, sizeof h);
+    h.magic = SK_MAGIC;
+    h.model_size = (unsigned)sizeof(SkModel);
+    h.machine_state = machine_state;
+    h.nvars = SK_NVARS; h.np = SK_NP; h.nx = SK_NX; h.nu = SK_NU; h.ny = SK_NY;
+    memcpy(out, &h, sizeof h);
+    memcpy(out + sizeof h, m, sizeof *m);
+}
+
+int sk_deserialize(SkModel *m, int *machine_state, const char *in, size_t size)
+{
+    SkHeader h;
+    if (size != sk_serialized_size()) {
+        snprintf(m->msg, sizeof m->msg, "serialized state has %lu bytes, %s expects %lu",
+                 (unsigned long)size, SK_MODEL_NAME, (unsigned long)sk_serialized_size());
+        return SK_ERROR;
+    }
+    memcpy(&h, in, sizeof h);
+    if (h.magic != SK_MAGIC || h.model_size != sizeof(SkModel) || h.nvars != SK_NVARS ||
+        h.np != SK_NP || h.nx != SK_NX || h.nu != SK_NU || h.ny != SK_NY) {
+        snprintf(m->msg, sizeof m->msg, "serialized state is not a state of model %s",
+                 SK_MODEL_NAME);
+        return SK_ERROR;
+    }
+    memcpy(m, in + sizeof h, sizeof *m);
+    *machine_state = h.machine_state;
+    return SK_OK;
+}

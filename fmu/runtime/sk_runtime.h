@@ -1,0 +1,87 @@
+/* skidsteer-cosim runtime: the model instance, fixed-step RK4 and variable access shared by
+   the FMI 2.0 and FMI 3.0 co-simulation wrappers and the in-process compiled engine.
+   Needs only libc and libm. No global mutable state: every instance is independent. */
+#ifndef SK_RUNTIME_H
+#define SK_RUNTIME_H
+
+#include <stddef.h>
+#include "sk_model.h"
+
+/* zero-length arrays are not C: size at least 1 */
+#define SK_DIM(n) ((n) > 0 ? (n) : 1)
+
+/* status codes of the runtime functions */
+#define SK_OK 0
+#define SK_ERROR 1          /* bad call or argument: m->msg says why */
+#define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
+
+/* which value failed: an output (index into Y) or a state (index into X) */
+#define SK_FAIL_OUTPUT 1
+#define SK_FAIL_STATE 2
+
+/* codes of the generated variable table */
+#define SK_ARRAY_T 0
+#define SK_ARRAY_P 1
+#define SK_ARRAY_U 2
+#define SK_ARRAY_Y 3
+#define SK_ARRAY_X 4
+#define SK_ARRAY_DX 5       /* state derivatives (model exchange: der(x) variables) */
+#define SK_CAUS_INDEPENDENT 0
+#define SK_CAUS_PARAMETER 1
+#define SK_CAUS_INPUT 2
+#define SK_CAUS_OUTPUT 3
+#define SK_CAUS_LOCAL 4
+
+#define SK_MAGIC 0x534b4d31u /* "SKM1": tags serialized states */
+
+typedef struct {
+    unsigned magic;
+    double time;                 /* [s] */
+    int running;                 /* 0: states follow the *_start parameters (before/at init) */
+    int dirty;                   /* outputs must be re-evaluated before they are read */
+    double P[SK_DIM(SK_NP)];
+    double X[SK_DIM(SK_NX)];
+    double U[SK_DIM(SK_NU)];
+    double Y[SK_DIM(SK_NY)];
+    double DX[SK_DIM(SK_NX)];    /* derivatives at (time, X), when asked for */
+    /* RK4 work */
+    double k1[SK_DIM(SK_NX)], k2[SK_DIM(SK_NX)], k3[SK_DIM(SK_NX)], k4[SK_DIM(SK_NX)];
+    double xs[SK_DIM(SK_NX)];
+    /* failure report */
+    int fail_kind, fail_index;
+    double fail_time, fail_value;
+    char msg[512];
+} SkModel;
+
+/* generated (sk_model.c) */
+void sk_eval_outputs(double t, const double *X, double *U, double *Y, const double *P);
+void sk_pull_state_inputs(double *U, const double *Y);
+void sk_state_derivatives(double t, const double *X, const double *U, const double *P, double *DX);
+void sk_start(const double *P, double *X, double *U);
+void sk_directional(double t, const double *X, double *U, const double *P, const double *Y,
+                    const double *dX, double *dU, double *dY, double *C, double *D);
+extern const double sk_p_default[SK_DIM(SK_NP)], sk_p_min[SK_DIM(SK_NP)], sk_p_max[SK_DIM(SK_NP)];
+extern const int sk_p_flags[SK_DIM(SK_NP)];
+extern const double sk_u_default[SK_DIM(SK_NU)];
+extern const int sk_var_array[SK_NVARS], sk_var_index[SK_NVARS], sk_var_causality[SK_NVARS];
+extern const int sk_y_vr[SK_DIM(SK_NY)], sk_x_vr[SK_DIM(SK_NX)];
+extern const double sk_x_nominal[SK_DIM(SK_NX)];
+extern const char *const sk_var_name[SK_NVARS];
+
+/* runtime (sk_runtime.c) */
+void sk_init(SkModel *m, double start_time);
+int sk_refresh(SkModel *m);
+int sk_outputs(SkModel *m, double t);
+int sk_derivatives(SkModel *m);
+int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
+int sk_substeps(SkModel *m, double h, int *n);
+int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
+int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params);
+int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unknowns,
+                              const unsigned *knowns, size_t n_knowns, const double *seed,
+                              double *sensitivity);
+size_t sk_serialized_size(void);
+void sk_serialize(const SkModel *m, int machine_state, char *out);
+int sk_deserialize(SkModel *m, int *machine_state, const char *in, size_t size);
+
+#endif

@@ -1,0 +1,24 @@
+"""Shared pytest fixtures."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="session")
+def test_fmus(tmp_path_factory):
+    """The test FMUs of tests/fmus, compiled once per session: name -> path.
+
+    Names: gain, integrator, ball, msd, msdhold, each with suffix 2 or 3 (FMI version), and
+    the malformed bad_xml, no_binary, no_model_description and fmi1 (see tests/fmus/build.py).
+    """
+    spec = importlib.util.spec_from_file_location("test_fmu_build", TESTS / "fmus" / "build.py")
+    fmu_build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fmu_build)
+    if not fmu_build.compiler_available():
+        pytest.skip("no C compiler (gcc or $CC) to build the test FMUs")
+    return fmu_build.build_all(tmp_path_factory.mktemp("test_fmus"))

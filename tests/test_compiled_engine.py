@@ -1,0 +1,220 @@
+"""The compiled engine (fmu.compiled): generated C run in-process.
+
+References: the Python monolithic engine on the same system (same schedule, same RK4: must
+agree to rounding), the exact closed-form tracking-error dynamics of the paper's loop with an
+exact model (e''' + ka e'' + kv e' + kp e = 0), RK4's fourth order, and the exact blow-up
+x = 1/(1 - t) of x' = x^2.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+
+import numpy as np
+import pytest
+import scipy.linalg
+import sympy as sp
+
+from blocks.block import Block
+from blocks.platform_model import PAPER_PLATFORM
+from blocks.reference import Circle
+from cosim.engines import MonolithicEngine, make_engine
+from cosim.results import NonFiniteError
+from cosim.scenarios import duct_cleaning
+from cosim.system import System
+from fmu import build
+from fmu.compiled import CompiledEngine, cache_dir, make_compiled_engine
+
+pytestmark = pytest.mark.skipif(build.find_compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _engine_cache(tmp_path_factory):
+    """Compiled engines of this session go to a fresh cache folder."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
+        yield
+
+
+def assert_same(result, reference, rtol=1e-9):
+    """Every column equal to ``reference`` within rtol of that column's largest magnitude."""
+    assert result.dtype.names == reference.dtype.names
+    assert len(result) == len(reference)
+    for name in reference.dtype.names:
+        scale = max(float(np.max(np.abs(reference[name]))), 1e-300)
+        err = float(np.max(np.abs(result[name] - reference[name])))
+        assert err <= rtol * scale, f"{name}: max difference {err:.3g}, scale {scale:.3g}"
+
+
+class Blowup(Block):
+    """x' = x^2, x(0) = x0: x = x0 / (1 - x0 t), infinite at t = 1/x0."""
+
+    def declare(self, eq):
+        x = eq.state("x", 1, "1", start=1.0)
+        eq.der(x, x ** 2)
+        eq.output("y", x, "1")
+
+
+class Gain(Block):
+    """y = k u (direct feedthrough, no state)."""
+
+    def declare(self, eq):
+        k = eq.parameter("k", 2.0, "1")
+        u = eq.input("u", 1, "1")
+        eq.output("y", k * u, "1")
+
+
+def test_duct_cleaning_equals_monolithic():
+    system = duct_cleaning("reproduction")
+    record = ["platform.X", "platform.p1", "tracker.kappa"] + \
+        [f"{c}.{p}" for c, comp in system.components.items() for p in comp.outputs]
+    compiled = system.simulate(0, 2, 1e-3, engine="compiled", record=record)
+    reference = system.simulate(0, 2, 1e-3, engine="monolithic", record=record)
+    assert_same(compiled, reference)
+
+
+def test_motor_lag_saturated_paper_preset_equals_monolithic():
+    # the paper preset saturates the motors: Piecewise branches switch during the run
+    system = duct_cleaning("paper", motor_lag=True)
+    compiled = system.simulate(0, 1, 2e-3, output_interval=1e-2, engine="compiled",
+                               record=["motor.tau_motor", "motor.at_limit", "tracker.error"])
+    reference = system.simulate(0, 1, 2e-3, output_interval=1e-2, engine="monolithic",
+                                record=["motor.tau_motor", "motor.at_limit", "tracker.error"])
+    assert compiled["motor.at_limit[1]"].max() == 1.0  # the limit was reached
+    assert_same(compiled, reference)
+
+
+def _exact_error(system, times):
+    """Closed-form tracking error of the exact-model loop (paper eqs 17-19): per axis
+    e''' + ka e'' + kv e' + kp e = 0 from e, e', e'' at t = 0 given by the initial states."""
+    P, T, R = (system[n].block for n in ("platform", "tracker", "reference"))
+    d = PAPER_PLATFORM["d"]
+    phi, p1, p2, kappa = P["phi_start"], P["p1_start"], P["p2_start"], T["kappa_start"]
+    c, s = math.cos(phi), math.sin(phi)
+    z = np.array([P["X_start"] + d * c, P["Y_start"] + d * s])
+    e0 = np.array([R["x0"], R["y0"]]) - z
+    e1 = np.array([R["vx"], R["vy"]]) - p1 * np.array([c, s])
+    e2 = -(kappa * np.array([c, s]) + p1 * p2 / d * np.array([s, -c]))
+    A = np.array([[0, 1, 0], [0, 0, 1], [-T["kp"], -T["kv"], -T["ka"]]])
+    return np.array([[(scipy.linalg.expm(A * t) @ [e0[i], e1[i], e2[i]])[0] for i in range(2)]
+                     for t in times])
+
+
+def test_exact_tracking_error_dynamics_and_fourth_order():
+    system = duct_cleaning("exact", F_s=0.0)  # no brush load, no saturation, exact model
+    errors = []
+    for h in (1e-2, 5e-3):
+        r = system.simulate(0, 3, h, output_interval=0.1, engine="compiled",
+                            record=["tracker.error"])
+        exact = _exact_error(system, r["time"])
+        assert np.max(np.abs(exact)) > 1e-3  # a real transient, not a trivial zero
+        errors.append(max(np.max(np.abs(r[f"tracker.error[{i + 1}]"] - exact[:, i]))
+                          for i in range(2)))
+    assert errors[1] < 1e-9
+    assert 13 < errors[0] / errors[1] < 19  # RK4: halving h divides the error by 16
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the Python run
+def test_nonfinite_state_raises_with_partial_results():
+    system = System("blowup")
+    system.add(Blowup("b"))
+    with pytest.raises(NonFiniteError) as info:
+        system.simulate(0, 2, 1e-3, engine="compiled")
+    err = info.value
+    assert "b.x" in str(err) or "b.y" in str(err)
+    assert err.component == "b"
+    assert 1.0 < err.time < 1.1  # x = 1/(1 - t) overflows just after t = 1
+    r = err.result
+    assert len(r) > 900 and r["time"][-1] < err.time
+    early = r["time"] < 0.9
+    exact = 1 / (1 - r["time"][early])
+    assert np.max(np.abs(r["b.y"][early] - exact) / exact) < 1e-6
+    with pytest.raises(NonFiniteError) as py_info:  # the Python engine fails the same way
+        system.simulate(0, 2, 1e-3, engine="monolithic")
+    assert len(py_info.value.result) == len(r)
+
+
+def test_parameters_change_without_rebuild():
+    system = duct_cleaning("reproduction")
+    first = CompiledEngine(system)
+    system.set_parameters("tracker", kp=60.0, kv=30.0)
+    second = CompiledEngine(system)
+    assert second.lib is first.lib  # same generated C: one library per process
+    compiled = second.run(0, 1, 1e-3, record=["tracker.error"])
+    reference = MonolithicEngine(system).run(0, 1, 1e-3, record=["tracker.error"])
+    assert_same(compiled, reference)
+    default = duct_cleaning("reproduction").simulate(0, 1, 1e-3, engine="compiled",
+                                                     record=["tracker.error"])
+    assert np.max(np.abs(default["tracker.error[1]"] - compiled["tracker.error[1]"])) > 1e-6
+
+
+def test_cache_on_disk_keyed_by_sources():
+    system = duct_cleaning("reproduction")
+    CompiledEngine(system)
+    folders = list(cache_dir().iterdir())
+    assert folders and all((f / "sk_model.c").exists() for f in folders)
+    CompiledEngine(duct_cleaning("reproduction", F_s=20.0))  # other values, same C
+    assert len(list(cache_dir().iterdir())) == len(folders)
+    CompiledEngine(duct_cleaning("reproduction", reference=Circle("reference")))  # other C
+    assert len(list(cache_dir().iterdir())) == len(folders) + 1
+
+
+def test_substeps_and_fixed_inputs_equal_monolithic():
+    system = System("gained")
+    system.add(Blowup("b", x_start=0.5))
+    system.add(Gain("g", k=3.0))
+    system.add(Gain("h", k=-1.5))
+    system.connect("b.y", "g.u", gain=2.0, offset=0.25)
+    system.set_input("h.u", 4.0)
+    kwargs = dict(record=["g.y", "h.y", "b.x"])
+    compiled = make_engine(system, "compiled", substeps=4).run(0, 1, 1e-2, **kwargs)
+    reference = make_engine(system, "monolithic", substeps=4).run(0, 1, 1e-2, **kwargs)
+    assert_same(compiled, reference)
+    assert np.allclose(compiled["h.y"], -6.0)
+    exact = 0.5 / (1 - 0.5 * compiled["time"])
+    assert np.allclose(compiled["g.y"], 3.0 * (2.0 * exact + 0.25), rtol=1e-8)
+
+
+def test_record_errors_and_names():
+    system = duct_cleaning("reproduction")
+    r = system.simulate(0, 0.01, 1e-3, engine="compiled",
+                        record=["platform.position[2]", "platform.phi", "motor.tau"])
+    assert r.dtype.names == ("time", "platform.position[2]", "platform.phi", "motor.tau[1]",
+                             "motor.tau[2]")
+    with pytest.raises(KeyError, match="platform has no output or state 'nothing'"):
+        system.simulate(0, 0.01, 1e-3, engine="compiled", record=["platform.nothing"])
+
+
+def test_algebraic_loop_iteration_is_refused():
+    system = System("loop")
+    system.add(Gain("a", k=0.5))
+    system.add(Gain("b", k=0.5))
+    system.connect("a.y", "b.u")
+    system.connect("b.y", "a.u")
+    with pytest.raises(ValueError, match="does not iterate algebraic loops"):
+        system.simulate(0, 1, 0.1, engine="compiled", algebraic_loops="iterate")
+
+
+def test_without_compiler_falls_back_to_monolithic(monkeypatch, caplog):
+    monkeypatch.setenv("CC", os.path.join(os.sep, "nonexistent", "cc"))
+    system = duct_cleaning("reproduction")
+    with caplog.at_level(logging.WARNING, logger="fmu.compiled"):
+        engine = make_compiled_engine(system)
+    assert type(engine) is MonolithicEngine
+    assert "no C compiler found" in caplog.text and "falls back" in caplog.text
+
+
+def test_generated_c_comes_from_the_symbolic_equations():
+    from fmu.codegen import FusedModel
+    system = System("one")
+
+    class Sat(Block):
+        def declare(self, eq):
+            u = eq.input("u", 1, "1")
+            eq.output("y", sp.Piecewise((-1, u < -1), (1, u > 1), (u, True)), "1")
+
+    system.add(Sat("s"))
+    source = FusedModel(system).sources()["sk_model.c"]
+    assert "?" in source and ":" in source  # Piecewise became a conditional expression
+    assert "c0_out0" in source and "sk_eval_outputs" in source

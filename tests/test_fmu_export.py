@@ -1,0 +1,579 @@
+"""FMU export (fmu.export): standalone FMI 2.0 / 3.0 co-simulation FMUs from generated C.
+
+References: the in-process Python monolithic engine on the same System (the FMU runs the
+same schedule and RK4, so results agree to rounding), fmpy's validator, independent hosts
+(fmpy, libcosim, a C host with no Python), the blocks' exact symbolic Jacobians and closed-form
+derivatives for the directional derivatives, and valgrind for leaks.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fmpy
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+from fmpy.validation import validate_fmu
+
+from blocks.block import Block
+from blocks.motor import MotorSaturation
+from blocks.platform import SkidSteerPlatform
+from cosim.engines import make_engine
+from cosim.scenarios import duct_cleaning
+from cosim.system import System
+from fmu import build
+from fmu.codegen import ExportError
+from fmu.export import export
+
+pytestmark = pytest.mark.skipif(build.find_compiler() is None, reason="no C compiler")
+
+TESTS = Path(__file__).resolve().parent
+STOP, STEP = 2.0, 1e-3
+ALLOWED_LIBS = {"libc.so.6", "libm.so.6"}
+
+
+def assert_same(result, reference, names, rtol=1e-9):
+    """Columns equal within rtol of each column's largest magnitude, at the same times."""
+    assert len(result) == len(reference)
+    assert np.max(np.abs(result["time"] - reference["time"])) < 1e-12
+    for name in names:
+        scale = max(float(np.max(np.abs(reference[name]))), 1e-300)
+        err = float(np.max(np.abs(np.asarray(result[name]) - reference[name])))
+        assert err <= rtol * scale, f"{name}: max difference {err:.3g}, scale {scale:.3g}"
+
+
+class Blowup(Block):
+    """x' = x^2, x(0) = 1: x = 1/(1 - t) overflows just after t = 1."""
+
+    def declare(self, eq):
+        x = eq.state("x", 1, "1", start=1.0)
+        eq.der(x, x ** 2)
+        eq.output("y", x, "1")
+
+
+# -- session fixtures: each FMU and the C host are built once ----------------------------------
+@pytest.fixture(scope="session")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("fmu_export")
+
+
+@pytest.fixture(scope="session")
+def loop_fmus(workdir):
+    system = duct_cleaning("reproduction")
+    return {v: export(system, workdir / f"duct_cleaning_fmi{v}.fmu", fmi_version=v, step=STEP,
+                      stop_time=STOP) for v in (2, 3)}
+
+
+@pytest.fixture(scope="session")
+def reference():
+    """The in-process monolithic run of the same loop, every output and state."""
+    system = duct_cleaning("reproduction")
+    record = [f"{c}.{p}" for c, comp in system.components.items() for p in comp.outputs]
+    record += ["platform.X", "platform.Y", "platform.phi", "platform.p1", "platform.p2",
+               "tracker.kappa"]
+    return system.simulate(0, STOP, STEP, engine="monolithic", record=record)
+
+
+@pytest.fixture(scope="session")
+def unpacked(loop_fmus, workdir):
+    out = {}
+    for v, path in loop_fmus.items():
+        folder = workdir / f"unpacked{v}"
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(folder)
+        out[v] = folder
+    return out
+
+
+@pytest.fixture(scope="session")
+def c_host(workdir):
+    exe = workdir / "host"
+    cc = build.find_compiler()
+    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror",
+                    f"-I{build.INCLUDE_DIR / 'fmi2'}", str(TESTS / "c_host" / "host.c"), "-o",
+                    str(exe), "-ldl"], check=True, capture_output=True, text=True)
+    return exe
+
+
+def _description(folder):
+    return fmpy.read_model_description(str(folder / "modelDescription.xml"))
+
+
+def _vr(md, name):
+    return next(v.valueReference for v in md.modelVariables if v.name == name)
+
+
+def _binary(folder, version):
+    return folder / "binaries" / build.fmi_platform(version) / ("duct_cleaning" + build.shared_library_suffix())
+
+
+class Slave:
+    """fmpy's FMU2Slave / FMU3Slave behind one small interface for these tests."""
+
+    def __init__(self, folder, name="slave"):
+        self.md = _description(folder)
+        self.v3 = self.md.fmiVersion.startswith("3")
+        kind = FMU3Slave if self.v3 else FMU2Slave
+        ident = self.md.coSimulation.modelIdentifier
+        self.fmu = kind(guid=self.md.guid if not self.v3 else self.md.instantiationToken,
+                        unzipDirectory=str(folder), modelIdentifier=ident, instanceName=name)
+        self.fmu.instantiate()
+        self.t = 0.0
+
+    def vr(self, name):
+        return _vr(self.md, name)
+
+    def initialize(self, **values):
+        if values:
+            self.set(values)
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def set(self, values):
+        vrs = [self.vr(n) for n in values]
+        (self.fmu.setFloat64 if self.v3 else self.fmu.setReal)(vrs, list(values.values()))
+
+    def get(self, *names):
+        vrs = [self.vr(n) for n in names]
+        return list((self.fmu.getFloat64 if self.v3 else self.fmu.getReal)(vrs))
+
+    def step(self, h):
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def directional(self, unknowns, knowns, seed):
+        u, k = [self.vr(n) for n in unknowns], [self.vr(n) for n in knowns]
+        return list(self.fmu.getDirectionalDerivative(u, k, seed))
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+# -- the archive --------------------------------------------------------------------------------
+@pytest.mark.parametrize("version", [2, 3])
+def test_validates_without_problems(loop_fmus, version):
+    assert validate_fmu(str(loop_fmus[version])) == []
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_contents_and_binary_needs_only_libc_libm(unpacked, version):
+    folder = unpacked[version]
+    sources = {p.name for p in (folder / "sources").iterdir()}
+    assert {"sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{version}_cs.c",
+            f"fmi{version}Functions.h"} <= sources
+    assert ("buildDescription.xml" in sources) == (version == 3)
+    assert "Python" not in (folder / "sources" / "sk_model.c").read_text()
+    libs = set(build.needed_libraries(_binary(folder, version)))
+    assert libs <= ALLOWED_LIBS, f"binary links {libs - ALLOWED_LIBS}"
+
+
+def test_sources_rebuild_with_strict_flags(unpacked, workdir):
+    # what a tool does with sources/: compile the listed files, warnings as errors
+    folder = unpacked[2]
+    root = ET.parse(folder / "modelDescription.xml").getroot()
+    files = [folder / "sources" / f.get("name") for f in root.iter("File")]
+    assert len(files) == 4
+    out = build.compile_shared(files, workdir / "rebuilt.so", [folder / "sources"])
+    assert set(build.needed_libraries(out)) <= ALLOWED_LIBS
+
+
+def test_model_description_units_structure_and_experiment(unpacked):
+    md = _description(unpacked[2])
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    torque = units["N.m"]
+    assert (torque.kg, torque.m, torque.s) == (1, 2, -2)
+    assert units["rad/s"].rad == 1 and units["rad/s"].s == -1
+    variables = {v.name: v for v in md.modelVariables}
+    assert variables["brush.F_s"].causality == "parameter" and variables["brush.F_s"].start == "50.0"
+    assert variables["brush.F_s"].unit == "N" and variables["brush.F_s"].description
+    assert variables["platform.X_start"].causality == "parameter"
+    assert variables["solver_step"].start == repr(STEP)
+    assert variables["platform.position[1]"].causality == "output"
+    assert variables["platform.X"].causality == "local"
+    outputs = [u.variable.name for u in md.outputs]
+    assert outputs == [v.name for v in md.modelVariables if v.causality == "output"]
+    assert all(u.dependencies == [] for u in md.outputs)  # no FMU inputs in the closed loop
+    assert [u.variable.name for u in md.initialUnknowns] == outputs
+    assert md.defaultExperiment.stopTime == str(STOP)
+    assert md.defaultExperiment.stepSize == str(STEP)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_output_dependencies_from_feedthrough(workdir, version):
+    # per element: tau[i] = n * sat(tau_cmd[i] / n) depends on tau_cmd[i] only
+    path = export(MotorSaturation("motor"), workdir / f"motor{version}.fmu", fmi_version=version)
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert deps["motor.tau[1]"] == ["motor.tau_cmd[1]"]
+    assert deps["motor.tau[2]"] == ["motor.tau_cmd[2]"]
+    assert deps["motor.at_limit[2]"] == ["motor.tau_cmd[2]"]
+    lagged = export(MotorSaturation("motor", lag=True), workdir / f"motor_lag{version}.fmu",
+                    fmi_version=version)
+    md = fmpy.read_model_description(str(lagged))
+    assert all(u.dependencies == [] for u in md.outputs if u.variable.name.startswith("motor.tau["))
+
+
+# -- running the FMUs in other hosts -----------------------------------------------------------
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmpy_equals_monolithic(loop_fmus, reference, version):
+    result = fmpy.simulate_fmu(str(loop_fmus[version]), stop_time=STOP, step_size=STEP,
+                               output_interval=STEP,
+                               output=[n for n in reference.dtype.names[1:]])
+    assert_same(result, reference, reference.dtype.names[1:])
+
+
+def test_parameters_and_solver_step(loop_fmus):
+    # a parameter set in the FMU equals the same parameter in the Python system, and a
+    # communication step of 10 solver steps equals the monolithic engine with 10 substeps
+    system = duct_cleaning("reproduction", F_s=20.0)
+    ref = make_engine(system, "monolithic", substeps=10).run(0, 0.5, 1e-2,
+                                                             record=["tracker.error"])
+    result = fmpy.simulate_fmu(str(loop_fmus[2]), stop_time=0.5, step_size=1e-2,
+                               output_interval=1e-2, start_values={"brush.F_s": 20.0},
+                               output=["tracker.error[1]", "tracker.error[2]"])
+    assert_same(result, ref, ["tracker.error[1]", "tracker.error[2]"])
+
+
+def test_libcosim_equals_monolithic(loop_fmus, reference):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_step_size(step_size=int(round(STEP * 1e9)))  # ns
+    index = execution.add_local_slave(
+        local_slave=CosimLocalSlave(fmu_path=str(loop_fmus[2]), instance_name="loop"))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer=observer)
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+    names = ["platform.position[1]", "platform.position[2]", "platform.heading",
+             "tracker.error[1]", "tracker.error[2]", "motor.tau[1]"]
+    vrs = [refs[n] for n in names]
+    n_steps = 500  # 0.5 s
+    rows = []
+    for _ in range(n_steps):
+        execution.step(1)
+        rows.append(observer.last_real_values(index, vrs))
+    rows = np.array(rows)
+    for j, name in enumerate(names):
+        expected = reference[name][1:n_steps + 1]
+        scale = np.max(np.abs(expected))
+        assert np.max(np.abs(rows[:, j] - expected)) <= 1e-9 * scale, name
+
+
+def test_c_host_without_python_equals_monolithic(unpacked, c_host, reference):
+    folder = unpacked[2]
+    md = _description(folder)
+    names = ["platform.position[1]", "platform.position[2]", "tracker.error[1]",
+             "tracker.error[2]", "platform.p1"]
+    out = subprocess.run([str(c_host), "run", str(_binary(folder, 2)), md.guid, "0.5",
+                          repr(STEP), *[str(_vr(md, n)) for n in names]],
+                         capture_output=True, text=True, check=True)
+    rows = np.array([[float(x) for x in line.split(",")] for line in out.stdout.splitlines()])
+    assert len(rows) == 501
+    for j, name in enumerate(names, start=1):
+        expected = reference[name][:501]
+        assert np.max(np.abs(rows[:, j] - expected)) <= 1e-9 * np.max(np.abs(expected)), name
+
+
+def test_c_host_call_sequence_misuse_returns_errors(unpacked, c_host):
+    folder = unpacked[2]
+    md = _description(folder)
+    out = subprocess.run([str(c_host), "misuse", str(_binary(folder, 2)), md.guid,
+                          str(_vr(md, "brush.F_s")), str(_vr(md, "platform.position[1]"))],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "is not allowed in state 'instantiated'" in out.stderr
+    assert "parameter brush.F_s is fixed" in out.stderr
+    assert "communication point 0.5 s is not the FMU's time 0 s" in out.stderr
+
+
+def test_c_host_two_instances_do_not_disturb_each_other(unpacked, c_host):
+    folder = unpacked[2]
+    md = _description(folder)
+    out = subprocess.run([str(c_host), "two", str(_binary(folder, 2)), md.guid, "0.3",
+                          repr(STEP), str(_vr(md, "tracker.kp")), "40",
+                          str(_vr(md, "tracker.error[1]"))],
+                         capture_output=True, text=True, env={"HOST_QUIET": "1"})
+    assert out.returncode == 0, out.stderr
+    first, second = map(float, out.stdout.split()[2:4])
+    assert first != second  # different gains really give different runs
+
+
+@pytest.mark.slow
+def test_valgrind_1000_instances_no_leak(unpacked, c_host):
+    if shutil.which("valgrind") is None:
+        pytest.skip("valgrind not installed")
+    folder = unpacked[2]
+    out = subprocess.run(["valgrind", "--leak-check=full", "--errors-for-leak-kinds=definite,"
+                          "indirect,possible", "--error-exitcode=3", "-q", str(c_host), "loop",
+                          str(_binary(folder, 2)), _description(folder).guid, "1000"],
+                         capture_output=True, text=True, env={"HOST_QUIET": "1"})
+    assert out.returncode == 0, out.stderr
+    assert "loop ok 1000" in out.stdout
+    assert "definitely lost" not in out.stderr
+
+
+# -- FMI services -------------------------------------------------------------------------------
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_state_get_set_and_serialize(unpacked, version):
+    s = Slave(unpacked[version])
+    s.initialize()
+    for _ in range(100):
+        s.step(STEP)
+    state = s.fmu.getFMUState() if version == 3 else s.fmu.getFMUstate()
+    blob = (s.fmu.serializeFMUState if version == 3 else s.fmu.serializeFMUstate)(state)
+    t_saved = s.t
+    for _ in range(50):
+        s.step(STEP)
+    after = s.get("platform.X", "tracker.error[1]")
+    restored = (s.fmu.deserializeFMUState if version == 3 else s.fmu.deSerializeFMUstate)(blob)
+    (s.fmu.setFMUState if version == 3 else s.fmu.setFMUstate)(restored)
+    s.t = t_saved
+    for _ in range(50):
+        s.step(STEP)
+    assert s.get("platform.X", "tracker.error[1]") == after  # bit-identical replay
+    s.close()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_directional_derivatives_equal_exact_jacobians(workdir, version):
+    block = SkidSteerPlatform("platform")
+    path = export(block, workdir / f"platform{version}.fmu", fmi_version=version)
+    folder = workdir / f"platform{version}"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(folder)
+    s = Slave(folder)
+    u = {"platform.tau[1]": 0.3, "platform.tau[2]": -0.2, "platform.dFz[1]": 4.0,
+         "platform.dFz[2]": -1.0, "platform.dFz[3]": 2.0, "platform.dFz[4]": 0.5,
+         "platform.dFy[1]": 0.7, "platform.dFy[2]": 0.0, "platform.dFy[3]": -0.4,
+         "platform.dFy[4]": 1.1}
+    s.initialize(**{"platform.p1_start": 0.2, "platform.p2_start": -0.01})
+    s.set(u)
+    for _ in range(20):
+        s.step(1e-3)
+    x = np.array(s.get("platform.X", "platform.Y", "platform.phi", "platform.p1", "platform.p2"))
+    A, B, C, D = block.jacobians(s.t, x, np.array(list(u.values())))
+    out_names = [f"platform.{e}" for p in block.equations.outputs for e in p.elements]
+    state_names = [f"platform.{e}" for s_ in block.equations.states for e in s_.elements]
+    for j, known in enumerate(list(u)):
+        got = s.directional(out_names, [known], [1.0])
+        assert np.allclose(got, D[:, j], rtol=1e-12, atol=1e-12), known
+    for j, known in enumerate(state_names):
+        got = s.directional(out_names, [known], [1.0])
+        assert np.allclose(got, C[:, j], rtol=1e-12, atol=1e-12), known
+    assert np.any(D != 0) and np.any(C != 0)
+    s.close()
+
+
+def test_directional_derivative_chain_rule_through_connections(workdir):
+    # motor a -> (gain 2) -> motor b: d b.tau / d a.tau_cmd = 2 below both limits, 0 when
+    # a saturates (d sat/du = 0 outside the limits)
+    system = System("chain")
+    system.add(MotorSaturation("a", gear_ratio=2.0, tau_max=1.0))
+    system.add(MotorSaturation("b", gear_ratio=1.0, tau_max=10.0))
+    system.connect("a.tau", "b.tau_cmd", gain=2.0)
+    path = export(system, workdir / "chain.fmu", fmi_version=2)
+    assert validate_fmu(str(path)) == []
+    folder = workdir / "chain"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(folder)
+    s = Slave(folder)
+    s.initialize(**{"a.tau_cmd[1]": 0.5, "a.tau_cmd[2]": 5.0})
+    got = s.directional(["b.tau[1]", "b.tau[2]"], ["a.tau_cmd[1]"], [1.0])
+    assert got == [2.0, 0.0]
+    got = s.directional(["b.tau[1]", "b.tau[2]"], ["a.tau_cmd[2]"], [1.0])
+    assert got == [0.0, 0.0]  # a.tau_cmd[2] / 2 = 2.5 > tau_max: saturated
+    deps = {u.variable.name: [d.name for d in u.dependencies] for u in s.md.outputs}
+    assert deps["b.tau[2]"] == ["a.tau_cmd[2]"]
+    s.close()
+
+
+def test_non_finite_state_stops_with_error(workdir, capsys):
+    system = System("blowup")
+    system.add(Blowup("b"))
+    path = export(system, workdir / "blowup.fmu", fmi_version=2, step=1e-2)
+    folder = workdir / "blowup"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(folder)
+    s = Slave(folder)
+    s.initialize()
+    with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+        for _ in range(200):
+            s.step(1e-2)
+    assert 1.0 <= s.t <= 1.2  # x = 1/(1 - t) overflows just after t = 1
+    assert f"b.y is inf at t = {s.t + 0.005:g} s" in capsys.readouterr().out  # stage time
+    with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+        s.step(1e-2)  # the instance is in the error state now
+    assert "not allowed in state 'error'" in capsys.readouterr().out
+    s.fmu.freeInstance()
+
+
+def test_bad_parameter_value_is_refused(unpacked):
+    s = Slave(unpacked[2])
+    with pytest.raises(FMICallException, match="fmi2SetReal failed"):
+        s.set({"solver_step": -1.0})
+    with pytest.raises(FMICallException, match="fmi2SetReal failed"):
+        s.set({"brush.F_s": math.nan})
+    s.initialize()
+    assert s.get("solver_step") == [STEP]
+    s.close()
+
+
+# -- export errors ------------------------------------------------------------------------------
+def test_export_errors_name_the_fault(workdir):
+    system = duct_cleaning("reproduction")
+    with pytest.raises(ExportError, match="cannot expose input tracker.position\\[1\\]: it is "
+                       "connected to platform.position\\[1\\]"):
+        export(system, workdir / "bad.fmu", exposed_inputs=["tracker.position"])
+    with pytest.raises(ExportError, match="exposed output 'platform.nothing'"):
+        export(system, workdir / "bad.fmu", exposed_outputs=["platform.nothing"])
+    with pytest.raises(ExportError, match="fmi_version must be 2 or 3"):
+        export(system, workdir / "bad.fmu", fmi_version=4)
+    with pytest.raises(ExportError, match="must end in .fmu"):
+        export(system, workdir / "bad.zip")
+    open_loop = System("open")
+    open_loop.add(MotorSaturation("m"))
+    with pytest.raises(ExportError, match="inputs neither connected, fixed nor exposed: "
+                       "m.tau_cmd\\[1\\], m.tau_cmd\\[2\\]"):
+        export(open_loop, workdir / "bad.fmu", exposed_inputs=[])
+    with pytest.raises(ExportError, match="solver step must be a positive"):
+        export(open_loop, workdir / "bad.fmu", step=0.0)
+
+
+def test_fixed_inputs_become_parameters_and_exposed_subsets(workdir):
+    system = System("fixed")
+    system.add(MotorSaturation("m", gear_ratio=1.0, tau_max=1.0))
+    system.set_input("m.tau_cmd[1]", 0.25)
+    path = export(system, workdir / "fixed.fmu", exposed_outputs=["m.tau"])
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    variables = {v.name: v for v in md.modelVariables}
+    assert variables["m.tau_cmd[1]"].causality == "parameter"
+    assert variables["m.tau_cmd[2]"].causality == "input"
+    assert variables["m.at_limit[1]"].causality == "local"
+    result = fmpy.simulate_fmu(str(path), stop_time=0.01, step_size=1e-3,
+                               start_values={"m.tau_cmd[1]": 0.5, "m.tau_cmd[2]": 3.0})
+    assert np.all(result["m.tau[1]"] == 0.5) and np.all(result["m.tau[2]"] == 1.0)
+
+
+# -- command line -------------------------------------------------------------------------------
+def test_cli_export(workdir, capsys):
+    from cosim.cli import main
+    out = workdir / "cli" / "tracker.fmu"
+    assert main(["export", "tracker", "--fmi-version", "3", "--out", str(out)]) == 0
+    assert validate_fmu(str(out)) == []
+    md = fmpy.read_model_description(str(out))
+    assert {v.name for v in md.modelVariables if v.causality == "input"} >= {
+        "tracker.position[1]", "tracker.zd_dddot[2]", "tracker.dFz[4]"}
+    assert "wrote" in capsys.readouterr().out
+    loop = workdir / "cli" / "loop.fmu"
+    assert main(["export", "duct-cleaning", "--out", str(loop), "--sources-only",
+                 "--outputs", "tracker.error", "platform.position"]) == 0
+    md = fmpy.read_model_description(str(loop))
+    assert [v.name for v in md.modelVariables if v.causality == "output"] == [
+        "tracker.error[1]", "tracker.error[2]", "platform.position[1]", "platform.position[2]"]
+    assert md.defaultExperiment.stopTime == "60.0"
+    with zipfile.ZipFile(loop) as zf:
+        assert not any(n.startswith("binaries/") for n in zf.namelist())
+    assert main(["export", "duct-cleaning", "--out", str(loop), "--outputs", "tracker.nope"]) == 2
+    assert "tracker has no output 'nope'" in capsys.readouterr().err
+    assert main(["export", "motor", "--fmi-version", "3", "--model-exchange",
+                 "--out", str(loop)]) == 2
+    assert "model exchange is provided for FMI 2.0 only" in capsys.readouterr().err
+
+
+def test_fmi3_two_instances_and_misuse(unpacked, reference):
+    # two instances of the FMI 3.0 binary in this process, stepped alternately, one with
+    # another gain: the default one still equals the monolithic run
+    first, second = Slave(unpacked[3], "first"), Slave(unpacked[3], "second")
+    with pytest.raises(FMICallException, match="fmi3DoStep failed"):
+        first.step(STEP)  # before initialization
+    first.t = 0.0
+    with pytest.raises(FMICallException, match="fmi3GetFloat64 failed"):
+        first.get("tracker.error[1]")  # in the instantiated state
+    first.initialize()
+    second.initialize(**{"tracker.kp": 40.0})
+    with pytest.raises(FMICallException, match="fmi3SetFloat64 failed"):
+        first.set({"tracker.kp": 10.0})  # fixed parameter after initialization
+    a, b = [], []
+    for _ in range(200):
+        second.step(STEP)
+        first.step(STEP)
+        a.append(first.get("tracker.error[1]", "time"))
+        b.append(second.get("tracker.error[1]")[0])
+    a = np.array(a)
+    expected = reference["tracker.error[1]"][1:201]
+    assert np.max(np.abs(a[:, 0] - expected)) <= 1e-9 * np.max(np.abs(expected))
+    assert np.allclose(a[:, 1], reference["time"][1:201], rtol=0, atol=1e-12)
+    assert np.max(np.abs(np.array(b) - expected)) > 1e-6
+    first.close()
+    second.close()
+
+
+# -- model exchange (FMI 2.0, opt-in) ----------------------------------------------------------
+def test_model_exchange_with_cvode_follows_exact_error_dynamics(workdir):
+    from test_compiled_engine import _exact_error
+    system = duct_cleaning("exact", F_s=0.0)  # exact model, no load: e''' + 4e'' + 28e' + 75e = 0
+    path = export(system, workdir / "loop_me.fmu", step=STEP, stop_time=3.0, model_exchange=True)
+    assert validate_fmu(str(path)) == []
+    r = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", stop_time=3.0,
+                          output_interval=0.1, relative_tolerance=1e-10,
+                          output=["tracker.error[1]", "tracker.error[2]"])
+    exact = _exact_error(system, r["time"])
+    assert np.max(np.abs(exact)) > 1e-3
+    for i in range(2):
+        assert np.max(np.abs(r[f"tracker.error[{i + 1}]"] - exact[:, i])) < 1e-7
+
+
+def test_model_exchange_derivatives_and_their_dependencies(workdir):
+    from fmpy.fmi2 import FMU2Model
+    block = SkidSteerPlatform("platform")
+    path = export(block, workdir / "platform_me.fmu", model_exchange=True)
+    assert validate_fmu(str(path)) == []
+    folder = workdir / "platform_me"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(folder)
+    md = _description(folder)
+    deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.derivatives}
+    # X' = p1 cos(phi) - p2 sin(phi), phi' = -p2 / d: structure read off the equations
+    assert deps["der(platform.X)"] == ["platform.p1", "platform.p2", "platform.phi"]
+    assert deps["der(platform.phi)"] == ["platform.p2"]
+    assert "platform.tau[1]" in deps["der(platform.p1)"]
+    assert {u.variable.name for u in md.initialUnknowns} >= {"platform.X", "der(platform.X)"}
+    model = FMU2Model(guid=md.guid, unzipDirectory=str(folder),
+                      modelIdentifier=md.modelExchange.modelIdentifier, instanceName="me")
+    model.instantiate()
+    model.setupExperiment(startTime=0.0)
+    model.enterInitializationMode()
+    model.exitInitializationMode()
+    model.newDiscreteStates()
+    model.enterContinuousTimeMode()
+    x = np.array([0.1, -0.2, 0.7, 0.3, -0.02])
+    u = np.array([0.4, -0.1, 1.0, 2.0, 0.5, -0.5, 0.3, 0.0, -0.2, 0.1])
+    inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+    model.setTime(0.25)
+    model.setContinuousStates(x.ctypes.data_as(fmpy.fmi2.POINTER(fmpy.fmi2.fmi2Real)), len(x))
+    model.setReal(inputs, list(u))
+    dx = np.zeros(5)
+    model.getDerivatives(dx.ctypes.data_as(fmpy.fmi2.POINTER(fmpy.fmi2.fmi2Real)), len(dx))
+    assert np.allclose(dx, block.derivatives(0.25, x, u), rtol=1e-13, atol=1e-15)
+    der_vr = [v.valueReference for v in md.modelVariables if v.name.startswith("der(")]
+    assert np.allclose(model.getReal(der_vr), dx, rtol=0, atol=0)
+    model.terminate()
+    model.freeInstance()
