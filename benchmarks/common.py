@@ -24,13 +24,13 @@ def cpu_model() -> str:
 
 def machine() -> str:
     """One line: CPU, cores, Python and the peer libraries' versions."""
+    from importlib.metadata import PackageNotFoundError, version
     versions = []
-    for mod in ("numpy", "scipy", "sympy", "control", "pathsim", "fmpy", "libcosimpy"):
+    for dist in ("numpy", "scipy", "sympy", "control", "pathsim", "fmpy", "libcosimpy"):
         try:
-            m = __import__(mod)
-            versions.append(f"{mod} {getattr(m, '__version__', '?')}")
-        except Exception:  # pragma: no cover - optional peers
-            versions.append(f"{mod} missing")
+            versions.append(f"{dist} {version(dist)}")
+        except PackageNotFoundError:  # pragma: no cover - optional peers
+            versions.append(f"{dist} missing")
     return (f"{cpu_model()}, nproc {os.cpu_count()}, {platform.system()} {platform.release()}, "
             f"Python {sys.version.split()[0]}; " + ", ".join(versions))
 

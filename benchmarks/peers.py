@@ -23,8 +23,9 @@ import numpy as np
 
 from cosim.component import BlockComponent
 
-#: tolerances of the adaptive peers (python-control and scipy): tight enough that their
-#: deviation from the fixed-step RK4 reference is small, loose enough to stay usable.
+#: tolerances of the adaptive peers (python-control and scipy): at 1e-6 or 1e-8 RK45 steps
+#: over the brush's switching and misses the reference by 5e-5 m; at 1e-10 it agrees to
+#: about ten times the reference's own RK4 step error (docs/benchmarks.md).
 RTOL, ATOL = 1e-10, 1e-12
 
 
@@ -94,7 +95,7 @@ def nodes_in_order(system) -> list[Node]:
                  for con in system.connections if con.target_ref.component == n]
         nodes.append(Node(n, comp, b._compiled.f, b._compiled.g, b.parameter_args, b.n_states,
                           b.n_inputs, b.n_outputs, b.initial_state(), links))
-    for (cname, _), (ref, values) in system.fixed_inputs.items():
+    if system.fixed_inputs:
         raise ValueError("peers here support systems without fixed inputs")
     return nodes
 

@@ -45,6 +45,13 @@ def main(argv=None) -> int:
     cases = args.case or list(CASES)
     print(f"machine: {machine()}")
     try:
+        from fmu import build
+        cc = build.find_compiler()
+        print(f"C compiler: {build.compiler_identity(cc) if cc else 'none'}; "
+              f"flags {' '.join(build.CFLAGS)}")
+    except Exception:  # pragma: no cover
+        pass
+    try:
         print(f"load average at start: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     except OSError:  # pragma: no cover
         pass

@@ -46,6 +46,7 @@ def _extend_run(p: argparse.ArgumentParser) -> None:
     from .cli import SCENARIOS
     system = _action(p, "system")
     system.choices = None
+    system.type = _system_argument
     system.metavar = "SYSTEM"
     system.help = (f"what to run: a built-in scenario ({', '.join(SCENARIOS)}), an .ssp file "
                    f"(or a directory with SystemStructure.ssd, or an .ssd file) or an .fmu file")
@@ -63,8 +64,17 @@ def _extend_run(p: argparse.ArgumentParser) -> None:
     engine = _action(p, "engine")
     engine.help = "master engine of the scenario (files run with 'cosim')"
     p.set_defaults(handler=_dispatch(p._defaults["handler"], scenario_defaults,
-                                     {d: p._defaults.get(d, _action(p, d).default)
-                                      for d in list(SCENARIO_ONLY) + ["engine"]}))
+                                     {d: _action(p, d).default for d in SCENARIO_ONLY}))
+
+
+def _system_argument(text: str) -> str:
+    """SYSTEM: a built-in scenario or an existing file or directory (checked while parsing)."""
+    from .cli import SCENARIOS
+    if text in SCENARIOS or Path(text).exists():
+        return text
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {text!r} is neither a built-in scenario ({', '.join(SCENARIOS)}) "
+        f"nor an existing .ssp, .ssd or .fmu file or SSP directory")
 
 
 def _dispatch(scenario_handler, timing_defaults, scenario_defaults):
@@ -94,7 +104,8 @@ def _dispatch(scenario_handler, timing_defaults, scenario_defaults):
 # -- running a file ------------------------------------------------------------------------------
 def open_system(path):
     """(System, Experiment) of an .ssp / .ssd / SSP directory or a single .fmu."""
-    from .ssp import Experiment, hold_free_inputs, load_ssp
+    from .info import fmu_experiment
+    from .ssp import hold_free_inputs, load_ssp
     from .system import System
     path = Path(path)
     if path.suffix.lower() == ".fmu" and path.is_file():
@@ -103,13 +114,7 @@ def open_system(path):
         system = System(comp.name)
         system.add(comp)
         hold_free_inputs(system)
-        de = comp.model_description.defaultExperiment
-        ex = Experiment()
-        if de is not None:
-            ex.start_time = float(de.startTime) if de.startTime is not None else 0.0
-            ex.stop_time = float(de.stopTime) if de.stopTime is not None else None
-            ex.step = float(de.stepSize) if de.stepSize is not None else None
-        return system, ex
+        return system, fmu_experiment(comp.model_description)
     if path.is_dir() or path.suffix.lower() in (".ssp", ".ssd"):
         system = load_ssp(path)
         return system, system.default_experiment
@@ -147,11 +152,11 @@ def _multiple(interval, step) -> bool:
 def run_file(args) -> int:
     from .results import SimulationError, write_csv
     path = Path(args.system)
-    if not path.exists():
-        from .cli import SCENARIOS
-        raise UsageError(f"SYSTEM {args.system!r} is neither a built-in scenario "
-                         f"({', '.join(SCENARIOS)}) nor an existing file")
-    system, ex = open_system(path)
+    try:
+        system, ex = open_system(path)
+    except SimulationError as err:  # an FMU failed while being instantiated
+        print(f"cosim run: cannot load {path}: {err}", file=sys.stderr)
+        return 1
     start, stop, step, interval = timing(args, ex)
     out = Path(args.out)
     status = 0

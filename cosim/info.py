@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .ssp import FMUInterface, check_connectors, component_errors, read_ssd
+from .ssp import Experiment, FMUInterface, check_connectors, component_errors, read_ssd
 
 
 def describe(path) -> dict:
@@ -33,13 +33,25 @@ def _fmu_interface(path: Path, owner: str):
     return md, FMUInterface(md, owner, path)
 
 
-def _experiment(md) -> dict:
+def fmu_experiment(md) -> Experiment:
+    """The DefaultExperiment of an FMU's modelDescription (None where it says nothing)."""
     de = md.defaultExperiment
-    if de is None:
-        return {}
-    keys = (("start_time", "startTime"), ("stop_time", "stopTime"), ("step", "stepSize"),
-            ("tolerance", "tolerance"))
-    return {k: float(getattr(de, a)) for k, a in keys if getattr(de, a, None) is not None}
+    ex = Experiment()
+    if de is not None:
+        ex.start_time = float(de.startTime) if de.startTime is not None else 0.0
+        ex.stop_time = float(de.stopTime) if de.stopTime is not None else None
+        ex.step = float(de.stepSize) if de.stepSize is not None else None
+    return ex
+
+
+def _experiment(ex: Experiment, tolerance=None) -> dict:
+    out = {"start_time": ex.start_time}
+    for key in ("stop_time", "step", "output_interval"):
+        if getattr(ex, key) is not None:
+            out[key] = getattr(ex, key)
+    if tolerance is not None:
+        out["tolerance"] = float(tolerance)
+    return out
 
 
 def describe_fmu(path: Path) -> dict:
@@ -75,7 +87,8 @@ def describe_fmu(path: Path) -> dict:
     return {"file": str(path), "kind": "fmu", "fmi_version": md.fmiVersion,
             "model_name": md.modelName, "description": md.description or "",
             "generation_tool": md.generationTool or "", "interfaces": kinds,
-            "default_experiment": _experiment(md),
+            "default_experiment": (_experiment(fmu_experiment(md), md.defaultExperiment.tolerance)
+                                   if md.defaultExperiment is not None else {}),
             "inputs": ports(iface.inputs, iface.input_slices, iface.in_at),
             "outputs": ports(iface.outputs, iface.output_slices, iface.out_at),
             "parameters": params}
@@ -103,11 +116,7 @@ def describe_ssp(path: Path) -> dict:
         if con.suppress_unit_conversion:
             entry["suppress_unit_conversion"] = True
         connections.append(entry)
-    ex = desc.experiment
-    experiment = {"start_time": ex.start_time}
-    for key in ("stop_time", "step", "output_interval"):
-        if getattr(ex, key) is not None:
-            experiment[key] = getattr(ex, key)
+    experiment = _experiment(desc.experiment)
     return {"file": str(path), "kind": "ssp", "name": desc.name, "system": desc.system_name,
             "generation_tool": desc.generation_tool or "", "default_experiment": experiment,
             "components": components, "connections": connections}
@@ -181,4 +190,4 @@ def format_info(info: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["describe", "describe_fmu", "describe_ssp", "format_info"]
+__all__ = ["describe", "describe_fmu", "describe_ssp", "format_info", "fmu_experiment"]

@@ -26,30 +26,38 @@ class NonFiniteError(SimulationError):
 
 
 class Recorder:
-    """Preallocated storage of chosen variables at the output points."""
+    """Chosen variables at the output points, written straight into the result array.
+
+    The structured result (all float64 fields) is allocated once and filled through a 2-D
+    float view, so a long run's peak memory is the result itself, not a buffer plus a copy.
+    """
 
     def __init__(self, names: list[str], getters: list, capacity: int):
         self.names = names
         self._getters = getters
-        self._data = np.empty((capacity, len(names) + 1))
+        self._dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
+        self._allocate(max(int(capacity), 1))
         self._n = 0
 
+    def _allocate(self, capacity: int) -> None:
+        self._result = np.empty(capacity, dtype=self._dtype)
+        self._rows = self._result.view(np.float64).reshape(capacity, len(self.names) + 1)
+
     def record(self, t: float) -> None:
-        if self._n == len(self._data):  # only if the clock's estimate was short
-            self._data = np.concatenate([self._data, np.empty_like(self._data)])
-        row = self._data[self._n]
+        if self._n == len(self._result):  # only if the clock's estimate was short
+            old = self._result
+            self._allocate(2 * len(old))
+            self._result[: len(old)] = old
+        row = self._rows[self._n]
         row[0] = t
         for j, get in enumerate(self._getters, start=1):
             row[j] = get()
         self._n += 1
 
     def result(self) -> np.ndarray:
-        dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in self.names])
-        out = np.empty(self._n, dtype=dtype)
-        view = self._data[: self._n]
-        for j, name in enumerate(dtype.names):
-            out[name] = view[:, j]
-        return out
+        if self._n == len(self._result):
+            return self._result
+        return self._result[: self._n].copy()
 
 
 def write_csv(result: np.ndarray, path) -> Path:

@@ -69,6 +69,10 @@ class System:
         self.components: dict[str, Component] = {}
         self.connections: list[Connection] = []
         self.fixed_inputs: dict[tuple[str, str], tuple[PortRef, np.ndarray]] = {}
+        #: (start, stop, step) read from a system file (cosim.ssp.load_ssp), else None
+        self.default_experiment = None
+        #: keeps a system file's extracted archive alive while its FMUs are loaded
+        self.ssp_source = None
 
     # -- building ------------------------------------------------------------------------------
     def add(self, component: Union[Block, Component], substeps: int = 1) -> Component:
@@ -199,6 +203,11 @@ class System:
                              loop_tolerance=loop_tolerance,
                              loop_max_iterations=loop_max_iterations)
         return runner.run(start_time, stop_time, step, output_interval, record)
+
+    def save_ssp(self, path, **kwargs):
+        """Write the system as an SSP 1.0 archive (see cosim.ssp.save_ssp)."""
+        from .ssp import save_ssp
+        return save_ssp(self, path, **kwargs)
 
     def linearize(self, *args, **kwargs):
         from .linearize import linearize_system

@@ -92,15 +92,38 @@ def part_a():
               f"{np.ptp(run['platform.heading'][m]):.4f} rad, error peak-to-peak "
               f"{np.ptp(run['tracker.error[2]'][m]) * 1e3:.2f} mm")
 
+    # The load the tracker does not know, on the reference: the straight-line states (trimmed
+    # without load), the arm frozen on the wall (5.0 s) or the top (5.25 s), F_s = 50 N.
+    mismatch = {}
+    for load_model in (0.0, 1.0):
+        loop = duct_cleaning("exact", F_s=0.0, load_model=load_model)
+        for t, arm in ((5.0, "wall"), (5.25, "top")):
+            point = straight_line(loop, t)
+            loop.set_parameters("brush", F_s=50.0)
+            mismatch[(load_model, arm)] = poles(loop.linearize(point, outputs=ERROR))
+            loop.set_parameters("brush", F_s=0.0)
+            show(f"on the reference, F_s = 50 N, arm on the {arm}, load_model = {load_model:g}",
+                 mismatch[(load_model, arm)])
+
+    # Frozen poles off the reference are not the error dynamics: the exact loop's own
+    # transient (errors converge exactly with the designed poles) and the loaded run.
+    exact_run = exact.simulate(0.0, 1.0, 1e-3, output_interval=0.01, engine="monolithic",
+                               record=state_record(exact))
+    show("exact model, F_s = 0, in the start transient at t = 1 s",
+         poles(exact.linearize(exact_run, t=1.0, outputs=ERROR)))
     unknown = duct_cleaning("exact", F_s=50.0, load_model=0)
-    run = unknown.simulate(0.0, 11.0, 1e-3, output_interval=0.005, engine="monolithic",
-                           record=state_record(unknown) + ["brush.theta", "platform.v_body"])
-    cycle = {}
-    for t in (10.0, 10.25, 10.5):
+    run = unknown.simulate(0.0, 10.5, 1e-3, output_interval=0.005, engine="monolithic",
+                           record=state_record(unknown) + ["brush.theta", "tracker.error"])
+    for t in (10.0, 10.25):
         row = run[np.argmin(np.abs(run["time"] - t))]
-        cycle[t] = poles(unknown.linearize(run, t=t, outputs=ERROR))
-        show(f"load_model = 0, F_s = 50 N, t = {t} s (theta = {row['brush.theta']:.2f} rad, "
-             f"p1 = {row['platform.v_body[1]']:.4f} m/s)", cycle[t])
+        show(f"load_model = 0, F_s = 50 N, on the loaded run at t = {t} s (theta = "
+             f"{row['brush.theta']:.2f} rad, p1 = {row['platform.p1']:.4f} m/s, error "
+             f"{row['tracker.error[1]'] * 1e3:.1f} mm)", poles(unknown.linearize(run, t=t,
+                                                                                 outputs=ERROR)))
+        unknown.set_parameters("tracker", load_model=1.0)
+        show("  the same states, load_model = 1",
+             poles(unknown.linearize(run, t=t, outputs=ERROR)))
+        unknown.set_parameters("tracker", load_model=0.0)
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.plot(p_exact.real, p_exact.imag, "ko", ms=9, mfc="none", label="exact model (designed)")
@@ -108,9 +131,10 @@ def part_a():
         p = lag_poles[T]
         p = p[p.real > -10]
         ax.plot(p.real, p.imag, mark, label=f"motor lag {T * 1e3:.0f} ms")
-    for t, mark in ((10.0, "x"), (10.5, "+")):
-        p = cycle[t][cycle[t].real > -10]
-        ax.plot(p.real, p.imag, mark, ms=9, label=f"brush unknown, t = {t} s (wall)")
+    for arm, mark in (("wall", "x"), ("top", "+")):
+        p = mismatch[(0.0, arm)]
+        p = p[p.real > -10]
+        ax.plot(p.real, p.imag, mark, ms=9, label=f"50 N brush unknown, arm on the {arm}")
     ax.axvline(0, color="k", lw=0.6)
     ax.set_xlabel("Re [1/s]")
     ax.set_ylabel("Im [rad/s]")

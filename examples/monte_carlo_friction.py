@@ -33,6 +33,8 @@ def main():
     ap.add_argument("--exact-model", action="store_true",
                     help="the tracker's model gets the drawn friction too")
     ap.add_argument("--stop-time", type=float, default=DURATION, help="simulated s per run")
+    ap.add_argument("--engine", default="cosim",
+                    help="cosim (default, as the main job), monolithic or compiled (~100x faster)")
     ap.add_argument("--workers", type=int, help="LocalCluster workers (default: nproc)")
     ap.add_argument("--scheduler", help="address of a running Dask scheduler")
     ap.add_argument("--serial", action="store_true", help="no Dask, this process only")
@@ -47,7 +49,7 @@ def main():
     transient = min(TRANSIENT, args.stop_time / 2)
     result = sweep("cosim.scenarios.duct_cleaning", points=points,
                    fixed={"preset": "reproduction", "load_model": 1.0},
-                   stop_time=args.stop_time, transient=transient,
+                   stop_time=args.stop_time, engine=args.engine, transient=transient,
                    executor="serial" if args.serial else "dask", scheduler=args.scheduler,
                    n_workers=args.workers)
     out = Path(args.out)
@@ -93,7 +95,7 @@ def main():
     ax2.set_xlabel("log10 max |error| [mm]")
     ax2.set_ylabel("runs")
     ax2.legend(fontsize=8)
-    fig.suptitle(f"{len(result)} friction draws (seed {args.seed}), "
+    fig.suptitle(f"{len(result)} friction draws (seed {args.seed}, {args.engine} engine), "
                  f"{'exact model' if args.exact_model else 'tracker with nominal friction'}",
                  fontsize=10)
     fig.tight_layout()

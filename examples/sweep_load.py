@@ -28,6 +28,8 @@ def main():
     ap.add_argument("--forces", type=int, default=11, help="F_s values in [0, 100] N")
     ap.add_argument("--widths", default="0.30,0.40,0.60", help="duct widths D_X [m]")
     ap.add_argument("--stop-time", type=float, default=DURATION, help="simulated s per run")
+    ap.add_argument("--engine", default="cosim",
+                    help="cosim (default, as the main job), monolithic or compiled (~100x faster)")
     ap.add_argument("--workers", type=int, help="LocalCluster workers (default: nproc)")
     ap.add_argument("--scheduler", help="address of a running Dask scheduler")
     ap.add_argument("--serial", action="store_true", help="no Dask, this process only")
@@ -40,7 +42,7 @@ def main():
                    grid={"tracker.load_model": [0.0, 1.0], "brush.D_X": widths,
                          "brush.F_s": forces},
                    fixed={"preset": "reproduction"},
-                   stop_time=args.stop_time,
+                   stop_time=args.stop_time, engine=args.engine,
                    transient=min(TRANSIENT, args.stop_time / 2),
                    executor="serial" if args.serial else "dask", scheduler=args.scheduler,
                    n_workers=args.workers)
@@ -76,7 +78,8 @@ def main():
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel(f"max |error| after {min(TRANSIENT, args.stop_time / 2):g} s [mm]")
     axes[1].legend(fontsize=8)
-    fig.suptitle(f"preset 'reproduction', {args.stop_time:g} s runs", fontsize=10)
+    fig.suptitle(f"preset 'reproduction', {args.stop_time:g} s runs, {args.engine} engine",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "sweep_load.png", dpi=120)
     print(f"\ntable: {out / 'sweep_load.csv'}; figure: {out / 'sweep_load.png'}")

@@ -532,6 +532,10 @@ class _Printer(C99CodePrinter):
             return self._names[expr]
         return super()._print_Symbol(expr)
 
+    def _print_Integer(self, expr):
+        # doubles everywhere: no integer division in ((c) ? 1 : 0) / ((d) ? 2 : 3)
+        return f"{int(expr)}.0"
+
     def _print_Piecewise(self, expr):
         """Nested ``?:`` on one line (SymPy's own spreads each branch over lines)."""
         if expr.args[-1].cond != sp.true:

@@ -23,7 +23,10 @@ def motor_ssp(tmp_path_factory):
 
 
 def run(capsys, *argv):
-    code = main(list(argv))
+    try:
+        code = main(list(argv))
+    except SystemExit as exit_:  # argparse's own errors
+        code = exit_.code
     out, err = capsys.readouterr()
     return code, out, err
 
@@ -65,7 +68,8 @@ def test_run_single_fmu(test_fmus, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["run", "nothing.ssp"], "SYSTEM 'nothing.ssp' is neither a built-in scenario"),
+    (["run", "nothing.ssp"], "argument SYSTEM: invalid choice: 'nothing.ssp' is neither a "
+                             "built-in scenario (duct-cleaning) nor an existing"),
     (["run", "{ssp}", "--preset", "exact"], "--preset: only for the built-in scenario"),
     (["run", "{ssp}", "--engine", "monolithic"], "--engine monolithic: only for the built-in"),
     (["run", "{ssp}", "--output-interval", "0.015"],

@@ -7,6 +7,7 @@ derivatives for the directional derivatives, and valgrind for leaks.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import shutil
 import subprocess
@@ -115,6 +116,41 @@ def _binary(folder, version):
     return folder / "binaries" / build.fmi_platform(version) / ("duct_cleaning" + build.shared_library_suffix())
 
 
+#: messages the FMUs logged, newest last. fmpy formats FMI 2.0's variadic messages in a C
+#: proxy that calls ONE process-wide Python logger (the last one registered): that logger must
+#: live for the whole process, or a later message calls freed memory.
+MESSAGES: list[str] = []
+
+
+def _log(env, instance, status, category, message):
+    MESSAGES.append(message.decode(errors="replace"))
+
+
+_LOGGER2 = fmpy.fmi2.fmi2CallbackLoggerTYPE(_log)
+
+
+def _log3(env, status, category, message):
+    MESSAGES.append(message.decode(errors="replace"))
+
+
+
+def fmi2_callbacks():
+    from fmpy.logging import addLoggerProxy
+    cb = fmpy.fmi2.fmi2CallbackFunctions()
+    cb.logger = _LOGGER2
+    cb.allocateMemory = fmpy.fmi2.fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+    cb.freeMemory = fmpy.fmi2.fmi2CallbackFreeMemoryTYPE(fmpy.free)
+    addLoggerProxy(ctypes.byref(cb))  # points the proxy at _LOGGER2 (module lifetime)
+    return cb
+
+
+@pytest.fixture(autouse=True)
+def _living_fmi2_logger():
+    """Whatever ran before (fmpy.simulate_fmu with a logger, FMU components freed since)
+    may have left fmpy's logger proxy pointing at a freed callback: re-point it."""
+    fmi2_callbacks()
+
+
 class Slave:
     """fmpy's FMU2Slave / FMU3Slave behind one small interface for these tests."""
 
@@ -125,7 +161,11 @@ class Slave:
         ident = self.md.coSimulation.modelIdentifier
         self.fmu = kind(guid=self.md.guid if not self.v3 else self.md.instantiationToken,
                         unzipDirectory=str(folder), modelIdentifier=ident, instanceName=name)
-        self.fmu.instantiate()
+        if self.v3:
+            self.fmu.instantiate(logMessage=_log3)
+        else:
+            self.callbacks = fmi2_callbacks()
+            self.fmu.instantiate(callbacks=self.callbacks)
         self.t = 0.0
 
     def vr(self, name):
@@ -404,7 +444,7 @@ def test_directional_derivative_chain_rule_through_connections(workdir):
     s.close()
 
 
-def test_non_finite_state_stops_with_error(workdir, capsys):
+def test_non_finite_state_stops_with_error(workdir):
     system = System("blowup")
     system.add(Blowup("b"))
     path = export(system, workdir / "blowup.fmu", fmi_version=2, step=1e-2)
@@ -417,10 +457,10 @@ def test_non_finite_state_stops_with_error(workdir, capsys):
         for _ in range(200):
             s.step(1e-2)
     assert 1.0 <= s.t <= 1.2  # x = 1/(1 - t) overflows just after t = 1
-    assert f"b.y is inf at t = {s.t + 0.005:g} s" in capsys.readouterr().out  # stage time
+    assert MESSAGES[-1] == f"fmi2DoStep: b.y is inf at t = {s.t + 0.005:g} s"  # stage time
     with pytest.raises(FMICallException, match="fmi2DoStep failed"):
         s.step(1e-2)  # the instance is in the error state now
-    assert "not allowed in state 'error'" in capsys.readouterr().out
+    assert MESSAGES[-1] == "fmi2DoStep is not allowed in state 'error'"
     s.fmu.freeInstance()
 
 
@@ -504,6 +544,7 @@ def test_fmi3_two_instances_and_misuse(unpacked, reference):
     first, second = Slave(unpacked[3], "first"), Slave(unpacked[3], "second")
     with pytest.raises(FMICallException, match="fmi3DoStep failed"):
         first.step(STEP)  # before initialization
+    assert MESSAGES[-1] == "fmi3DoStep is not allowed in state 'instantiated'"
     first.t = 0.0
     with pytest.raises(FMICallException, match="fmi3GetFloat64 failed"):
         first.get("tracker.error[1]")  # in the instantiated state
@@ -558,7 +599,8 @@ def test_model_exchange_derivatives_and_their_dependencies(workdir):
     assert {u.variable.name for u in md.initialUnknowns} >= {"platform.X", "der(platform.X)"}
     model = FMU2Model(guid=md.guid, unzipDirectory=str(folder),
                       modelIdentifier=md.modelExchange.modelIdentifier, instanceName="me")
-    model.instantiate()
+    callbacks = fmi2_callbacks()
+    model.instantiate(callbacks=callbacks)
     model.setupExperiment(startTime=0.0)
     model.enterInitializationMode()
     model.exitInitializationMode()

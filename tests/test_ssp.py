@@ -179,7 +179,7 @@ def test_model_exchange_and_fmi3_components_round_trip(test_fmus, tmp_path):
     r2 = loaded.simulate(0.0, 1.0, 0.01)
     for name in r1.dtype.names:
         assert np.array_equal(r1[name], r2[name]), name
-    assert r2["g.y"][-1] == pytest.approx(2 * 0.5 * 1.0 + 1)
+    assert r2["g.y"][-1] == pytest.approx(2.0 * (2.0 * 0.5 * 1.0) + 1)  # k (gain 2 x(1)) + n
 
 
 def test_unit_conversion_is_written_explicitly_and_read_back(test_fmus, tmp_path):
