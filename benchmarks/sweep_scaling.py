@@ -3,7 +3,7 @@
     PYTHONPATH=. python benchmarks/sweep_scaling.py [--runs 16] [--stop-time 10]
 
 The sweep: preset 'reproduction', brush.F_s over ``--runs`` values in [0, 100] N, ``--stop-time``
-simulated seconds per run, 1 ms steps, cosim engine. Workers are warmed up first (the first
+simulated seconds per run, 1 ms steps, ``--engine`` (default cosim). Workers are warmed up first (the first
 block built in a process generates its numeric functions, ~2 s), so the figures are steady
 state; the warm-up time is printed too. Prints the machine, the load average before and after
 and the CPUs each sweep obtained (other jobs on the machine distort wall-clock figures), the
@@ -21,10 +21,11 @@ import time
 import numpy as np
 
 
-def warm_up():
-    """Build the scenario once in this process (generates the blocks' numeric functions)."""
+def warm_up(engine="cosim"):
+    """Build and run the scenario briefly in this process (generates the blocks' numeric
+    functions; for the compiled engine, loads its C library)."""
     from cosim.scenarios import duct_cleaning
-    duct_cleaning("reproduction")
+    duct_cleaning("reproduction").simulate(0.0, 0.01, 1e-3, engine=engine)
     return os.getpid()
 
 
@@ -48,7 +49,7 @@ def cpu_share(result) -> str:
 
 def per_task_cost(client, n_runs: int) -> float:
     """Extra wall time per Dask task [s]: the same tiny runs one per task, then 25 per task."""
-    from cosim.sweep import sweep
+    from cosim.sweeps import sweep
     kw = dict(grid={"brush.F_s": list(np.linspace(0.0, 100.0, n_runs))},
               fixed={"preset": "reproduction"},
               stop_time=0.01, output_interval=0.01, transient=0.0,
@@ -61,11 +62,12 @@ def per_task_cost(client, n_runs: int) -> float:
 def main():
     from distributed import Client, LocalCluster
 
-    from cosim.sweep import sweep
+    from cosim.sweeps import sweep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=16, help="runs in the sweep (default 16)")
     ap.add_argument("--stop-time", type=float, default=10.0, help="simulated s per run")
+    ap.add_argument("--engine", default="cosim", help="cosim (default), monolithic, compiled")
     ap.add_argument("--batch-size", type=int, help="runs per Dask task (default: sweep's own)")
     ap.add_argument("--overhead-runs", type=int, default=200,
                     help="tiny runs (10 ms simulated) for the per-task cost; 0: skip")
@@ -73,12 +75,13 @@ def main():
     kw = dict(grid={"brush.F_s": list(np.linspace(0.0, 100.0, args.runs))},
               fixed={"preset": "reproduction"},
               stop_time=args.stop_time, step=1e-3, output_interval=0.01,
+              engine=args.engine,
               transient=min(5.0, args.stop_time / 2), progress=False)
 
     print(f"machine: nproc {os.cpu_count()}, {cpu_model()}, Python {platform.python_version()}")
     print(f"sweep: {args.runs} runs x {args.stop_time:g} s simulated, preset 'reproduction', "
-          f"cosim engine, 1 ms steps; load average before {os.getloadavg()[0]:.2f}")
-    warm_up()
+          f"{args.engine} engine, 1 ms steps; load average before {os.getloadavg()[0]:.2f}")
+    warm_up(args.engine)
     serial = sweep(executor="serial", **kw)
     print(f"serial (this process): {serial.elapsed:7.2f} s  {serial.runs_per_second:6.3f} runs/s  "
           f"({cpu_share(serial)})")
@@ -89,7 +92,7 @@ def main():
                           dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
                 Client(cluster) as client:
             t0 = time.perf_counter()
-            client.run(warm_up)
+            client.run(warm_up, args.engine)
             warm = time.perf_counter() - t0
             result = sweep(scheduler=client, batch_size=args.batch_size, **kw)
             if n == 2 and args.overhead_runs:

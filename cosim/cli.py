@@ -1,4 +1,5 @@
-"""The ``cosim`` command: run the built-in scenario, export FMUs, run sweeps."""
+"""The ``cosim`` command: run a scenario, an SSP file or an FMU; inspect files; export FMUs;
+run parameter sweeps."""
 from __future__ import annotations
 
 import argparse
@@ -55,18 +56,18 @@ def _run(args):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="cosim", description="Co-simulate the duct-cleaning robot's tracking loop: run a scenario, "
+        "an SSP file or an FMU; inspect files; export FMUs; run parameter sweeps.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
-    from .cli_tools import add_parsers  # run SYSTEM as a file too, and info
-    add_parsers(sub)
-    for module in ("fmu.export_cli", "cosim.sweep_cli"):
-        try:
-            mod = __import__(module, fromlist=["add_parser"])
-        except ImportError:
-            continue
-        mod.add_parser(sub)
+    from fmu import export_cli
+
+    from . import cli_tools, sweep_cli
+    cli_tools.add_parsers(sub)  # run SYSTEM as a file too, and info
+    export_cli.add_parser(sub)
+    sweep_cli.add_parser(sub)
     return parser
 
 

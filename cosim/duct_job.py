@@ -50,7 +50,7 @@ def run_duct_cleaning(preset="paper", out="out", stop=DURATION, step=1e-3, outpu
 
 def _load_sweep(preset, out, forces, stop, step, output_interval, engine) -> dict:
     """Max error after the transient against brush force, tracker knowing / ignoring the load."""
-    from .sweep import sweep
+    from .sweeps import sweep
     forces = list(np.linspace(0.0, 100.0, 11) if forces is None else forces)
     table = sweep("cosim.scenarios:duct_cleaning", grid={"F_s": forces, "load_model": [1.0, 0.0]},
                   fixed={"preset": preset}, stop_time=stop, step=step,
@@ -60,8 +60,14 @@ def _load_sweep(preset, out, forces, stop, step, output_interval, engine) -> dic
     curves = {}
     for known in (1.0, 0.0):
         rows = sorted((r for r in table.rows if r["load_model"] == known), key=lambda r: r["F_s"])
-        curves[known] = [max(r["max_error_x"], r["max_error_y"]) for r in rows]
-    load_sweep_figure(forces, curves[1.0], curves[0.0], out / "load_sweep.png",
-                      title=f"preset '{preset}'")
+        # a failed run has no metrics: None in the summary, a gap in the figure
+        curves[known] = [max(r["max_error_x"], r["max_error_y"]) if r["status"] == "ok" else None
+                         for r in rows]
+        for r in rows:
+            if r["status"] != "ok":
+                log.warning("load sweep: run F_s=%g, load_model=%g failed: %s", r["F_s"],
+                            known, r.get("error", ""))
+    load_sweep_figure(forces, *[[np.nan if e is None else e for e in curves[k]] for k in (1.0, 0.0)],
+                      out / "load_sweep.png", title=f"preset '{preset}'")
     return {"F_s [N]": forces, "max error, load known [m]": curves[1.0],
             "max error, load ignored [m]": curves[0.0]}

@@ -15,7 +15,7 @@ import numpy as np
 
 from .metrics import UNITS
 from .results import write_csv
-from .sweep import DEFAULT_SCENARIO, DEFAULT_SIMULATE, Choice, Normal, Uniform, plot_sweep, sweep
+from .sweeps import DEFAULT_SCENARIO, DEFAULT_SIMULATE, Choice, Normal, Uniform, plot_sweep, sweep
 from .scenarios import TRANSIENT
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.scenarios import DURATION, TRANSIENT
-from cosim.sweep import Uniform, draw_samples, sweep
+from cosim.sweeps import Uniform, draw_samples, sweep
 
 CLAIM = 4e-3  # m: the paper's claim, position errors within 4 mm
 FRICTION = {"mu_x": Uniform(0.8, 1.0), "mu_y": Uniform(0.05, 0.15)}

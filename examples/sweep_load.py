@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.scenarios import DURATION, TRANSIENT
-from cosim.sweep import sweep
+from cosim.sweeps import sweep
 
 CLAIM = 4e-3  # m: the paper's claim, position errors within 4 mm
 

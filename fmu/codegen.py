@@ -142,15 +142,22 @@ class FusedModel:
             for i, v in enumerate(values):
                 fixed[self.layouts[cname].u_off + ref.slice.start + i] = float(v)
         names = self.input_element_names()
+        self.exposed_p: list[int] = []  # block parameters exposed as inputs (P indices)
         if exposed is None:
             chosen = [j for j in range(self.NU) if j not in self.driver and j not in fixed]
         else:
             chosen = []
             for ref in exposed:
+                p_index = self._parameter_ref(ref)
+                if p_index is not None:
+                    if p_index not in self.exposed_p:
+                        self.exposed_p.append(p_index)
+                    continue
                 try:
                     pref = system._resolve(ref, "input")
                 except (WiringError, KeyError) as err:
-                    raise ExportError(f"exposed input {ref!r}: {err}") from None
+                    raise ExportError(f"exposed input {ref!r}: {err} (or a parameter "
+                                      f"'component.parameter')") from None
                 for i in range(pref.size):
                     j = self.layouts[pref.component].u_off + pref.slice.start + i
                     if j in self.driver:
@@ -172,6 +179,15 @@ class FusedModel:
         self.fixed = fixed  # U index -> value, stored in P after the block parameters
         self.fixed_p = {j: self.n_block_params + k for k, j in enumerate(sorted(fixed))}
 
+    def _parameter_ref(self, ref) -> Optional[int]:
+        """P index of 'component.parameter' (a parameter exposed as an input), else None."""
+        cname, _, pname = str(ref).partition(".")
+        lay = self.layouts.get(cname)
+        if lay is None:
+            return None
+        names = [p.name for p in lay.block.equations.parameters]
+        return lay.p_off + names.index(pname) if pname in names else None
+
     def input_element_names(self) -> list[str]:
         return [f"{c}.{e}" for c, lay in self.layouts.items()
                 for port in lay.block.equations.inputs for e in port.elements]
@@ -190,9 +206,10 @@ class FusedModel:
         for cname, lay in self.layouts.items():
             values = lay.block.parameter_vector
             for k, par in enumerate(lay.block.equations.parameters):
-                vars_.append(Variable(f"{cname}.{par.name}", PARAMETER, "P", lay.p_off + k,
-                                      par.unit, par.description, float(values[k]), par.min,
-                                      par.max, par.min_exclusive, par.max_exclusive))
+                if lay.p_off + k not in self.exposed_p:
+                    vars_.append(Variable(f"{cname}.{par.name}", PARAMETER, "P", lay.p_off + k,
+                                          par.unit, par.description, float(values[k]), par.min,
+                                          par.max, par.min_exclusive, par.max_exclusive))
         in_ports = self._element_ports("inputs")
         for j, pj in sorted(self.fixed_p.items(), key=lambda kv: kv[1]):
             port, name = in_ports[j]
@@ -214,6 +231,16 @@ class FusedModel:
             input_vr[j] = len(vars_)
             vars_.append(Variable(name, INPUT, "U", j, port.unit, port.description, start,
                                   port.min, port.max))
+        param_vr = {}
+        for pj in self.exposed_p:
+            lay = next(l for l in self.layouts.values()
+                       if l.p_off <= pj < l.p_off + len(l.block.equations.parameters))
+            par = lay.block.equations.parameters[pj - lay.p_off]
+            param_vr[pj] = len(vars_)
+            vars_.append(Variable(f"{lay.name}.{par.name}", INPUT, "P", pj, par.unit,
+                                  f"parameter as an input: {par.description}",
+                                  float(lay.block.parameter_vector[pj - lay.p_off]), par.min,
+                                  par.max, par.min_exclusive, par.max_exclusive))
         out_ports = self._element_ports("outputs")
         if exposed_outputs is None:
             exposed_y = list(range(self.NY))
@@ -228,12 +255,13 @@ class FusedModel:
                     j = self.layouts[pref.component].y_off + pref.slice.start + i
                     if j not in exposed_y:
                         exposed_y.append(j)
-        deps, x_deps = self._output_dependencies()
+        deps, x_deps, p_deps = self._output_dependencies()
         first_state_vr = len(vars_) + len(exposed_y) + (self.NY - len(exposed_y))
         for j in exposed_y:
             port, name = out_ports[j]
             vars_.append(Variable(name, OUTPUT, "Y", j, port.unit, port.description,
-                                  dependencies=sorted(input_vr[i] for i in deps[j]),
+                                  dependencies=sorted([input_vr[i] for i in deps[j]] +
+                                                      [param_vr[i] for i in p_deps[j]]),
                                   state_dependencies=sorted(first_state_vr + i
                                                             for i in x_deps[j])))
         shown = set(exposed_y)
@@ -252,13 +280,14 @@ class FusedModel:
                     state_units.append(s.unit)
                     k += 1
         if self.model_exchange:
-            d_deps, d_x_deps = self._derivative_dependencies()
+            d_deps, d_x_deps, d_p_deps = self._derivative_dependencies()
             for k in range(self.NX):
                 state = vars_[first_state_vr + k]
                 vars_.append(Variable(f"der({state.name})", LOCAL, "DX", k,
                                       _per_second(state_units[k]),
                                       f"derivative of {state.name}",
-                                      dependencies=sorted(input_vr[i] for i in d_deps[k]),
+                                      dependencies=sorted([input_vr[i] for i in d_deps[k]] +
+                                                          [param_vr[i] for i in d_p_deps[k]]),
                                       state_dependencies=sorted(first_state_vr + i
                                                                 for i in d_x_deps[k]),
                                       derivative_of=first_state_vr + k))
@@ -288,51 +317,59 @@ class FusedModel:
         return out
 
     def _direct(self, lay, expr):
-        """Flat (U, X) indices of the inputs and states of ``lay`` that ``expr`` contains."""
+        """Flat (U, X, exposed P) indices of the inputs, states and input parameters of
+        ``lay`` that ``expr`` contains."""
         eq = lay.block.equations
         u_index = {s: lay.u_off + i for i, s in enumerate(eq.input_symbols)}
         x_index = {s: lay.x_off + i for i, s in enumerate(eq.state_symbols)}
+        p_index = {s: lay.p_off + i for i, s in enumerate(eq.parameter_symbols)
+                   if lay.p_off + i in self.exposed_p}
         free = expr.free_symbols
-        return {u_index[s] for s in free if s in u_index}, {x_index[s] for s in free if s in x_index}
+        return ({u_index[s] for s in free if s in u_index},
+                {x_index[s] for s in free if s in x_index},
+                {p_index[s] for s in free if s in p_index})
 
     def _through_inputs(self, u_direct, memo):
-        """Exposed inputs and states reached from flat input indices through connections."""
-        exposed, u_deps, x_deps = set(self.exposed_u), set(), set()
+        """Exposed inputs, states and input parameters reached from flat input indices
+        through connections."""
+        exposed, deps = set(self.exposed_u), (set(), set(), set())
         for ui in u_direct:
             if ui in exposed:
-                u_deps.add(ui)
+                deps[0].add(ui)
             elif ui in self.driver:
-                du, dx = self._of_output(self.driver[ui][0], memo)
-                u_deps |= du
-                x_deps |= dx
-        return u_deps, x_deps
+                for mine, theirs in zip(deps, self._of_output(self.driver[ui][0], memo)):
+                    mine |= theirs
+        return deps
 
     def _of_output(self, j, memo):
         if j not in memo:
-            memo[j] = (set(), set())  # no loops here (the schedule rejected them)
+            memo[j] = (set(), set(), set())  # no loops here (the schedule rejected them)
             lay = self._layout_of("y_off", j)
-            u_direct, x_direct = self._direct(lay, lay.block.equations.output_exprs[j - lay.y_off])
-            u_deps, x_deps = self._through_inputs(u_direct, memo)
-            memo[j] = (u_deps, x_deps | x_direct)
+            u_direct, x_direct, p_direct = self._direct(
+                lay, lay.block.equations.output_exprs[j - lay.y_off])
+            u_deps, x_deps, p_deps = self._through_inputs(u_direct, memo)
+            memo[j] = (u_deps, x_deps | x_direct, p_deps | p_direct)
         return memo[j]
 
     def _output_dependencies(self):
-        """For each Y element: the exposed U elements and the X elements it depends on
-        directly (feedthrough through connections; structural, from the expressions)."""
+        """For each Y element: the exposed U elements, the X elements and the input
+        parameters it depends on directly (feedthrough through connections; structural,
+        read off the expressions)."""
         memo: dict = {}
-        pairs = [self._of_output(j, memo) for j in range(self.NY)]
-        return [p[0] for p in pairs], [p[1] for p in pairs]
+        triples = [self._of_output(j, memo) for j in range(self.NY)]
+        return tuple([t[k] for t in triples] for k in range(3))
 
     def _derivative_dependencies(self):
         memo: dict = {}
-        u_out, x_out = [], []
+        out = ([], [], [])
         for lay in self.layouts.values():
             for expr in lay.block.equations.derivative_exprs:
-                u_direct, x_direct = self._direct(lay, expr)
-                u_deps, x_deps = self._through_inputs(u_direct, memo)
-                u_out.append(u_deps)
-                x_out.append(x_deps | x_direct)
-        return u_out, x_out
+                u_direct, x_direct, p_direct = self._direct(lay, expr)
+                u_deps, x_deps, p_deps = self._through_inputs(u_direct, memo)
+                out[0].append(u_deps)
+                out[1].append(x_deps | x_direct)
+                out[2].append(p_deps | p_direct)
+        return out
 
     # -- C source ------------------------------------------------------------------------------
     def sources(self, values: bool = True) -> dict[str, str]:

@@ -50,7 +50,8 @@ def add_parser(subparsers):
     p.add_argument("--stop-time", type=_positive, default=None,
                    help=f"DefaultExperiment stop time [s] (default: {DURATION:g} for the loop, 1)")
     p.add_argument("--inputs", nargs="*", default=None, metavar="COMP.PORT",
-                   help="inputs to expose (default: every input neither connected nor fixed)")
+                   help="inputs to expose (default: every input neither connected nor fixed); "
+                        "COMP.PARAMETER turns a parameter into an input, e.g. brush.F_s")
     p.add_argument("--outputs", nargs="*", default=None, metavar="COMP.PORT",
                    help="outputs to expose (default: the loop's recorded signals, or all "
                         "outputs of a block); the others stay readable as locals")

@@ -619,3 +619,62 @@ def test_model_exchange_derivatives_and_their_dependencies(workdir):
     assert np.allclose(model.getReal(der_vr), dx, rtol=0, atol=0)
     model.terminate()
     model.freeInstance()
+
+
+def test_parameter_exposed_as_input(workdir):
+    # the brush force as a time-varying FMU input: torques depend on it, the pose does not
+    # (directly), and a constant input equals the Python run with that parameter value
+    system = duct_cleaning("reproduction")
+    path = export(system, workdir / "brush_input.fmu", exposed_inputs=["brush.F_s"],
+                  exposed_outputs=["motor.tau", "platform.position"], stop_time=0.5)
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    variables = {v.name: v for v in md.modelVariables}
+    assert variables["brush.F_s"].causality == "input" and variables["brush.F_s"].unit == "N"
+    deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert deps["motor.tau[1]"] == ["brush.F_s"] and deps["platform.position[1]"] == []
+    names = ["motor.tau[1]", "motor.tau[2]", "platform.position[1]"]
+    signal = np.array([(0.0, 20.0), (0.5, 20.0)], dtype=[("time", float), ("brush.F_s", float)])
+    result = fmpy.simulate_fmu(str(path), stop_time=0.5, step_size=STEP, output_interval=STEP,
+                               input=signal, output=names)
+    ref20 = duct_cleaning("reproduction", F_s=20.0).simulate(0, 0.5, STEP, engine="monolithic",
+                                                             record=["motor.tau", "platform.position"])
+    assert_same(result, ref20, names)
+    switch = np.array([(0.0, 50.0), (0.25, 50.0), (0.25, 20.0), (0.5, 20.0)],
+                      dtype=[("time", float), ("brush.F_s", float)])
+    result = fmpy.simulate_fmu(str(path), stop_time=0.5, step_size=STEP, output_interval=STEP,
+                               input=switch, output=names)
+    ref50 = system.simulate(0, 0.5, STEP, engine="monolithic", record=["motor.tau"])
+    before, after = result["time"] < 0.25 - 1e-9, result["time"] > 0.25 + 1e-9
+    assert np.max(np.abs(result["motor.tau[1]"][before] - ref50["motor.tau[1]"][before])) < 1e-12
+    assert np.max(np.abs(result["motor.tau[1]"][after] - ref50["motor.tau[1]"][after])) > 1e-3
+    folder = workdir / "brush_input"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(folder)
+    s = Slave(folder)
+    s.initialize()
+    with pytest.raises(FMICallException, match="fmi2SetReal failed"):
+        s.set({"brush.F_s": -1.0})  # an input keeps the parameter's bounds (F_s >= 0)
+    assert "parameter brush.F_s = -1 is out of its range [0" in MESSAGES[-1]
+    s.set({"brush.F_s": 30.0})  # settable in step mode, unlike a parameter
+    with pytest.raises(FMICallException, match="fmi2GetDirectionalDerivative failed"):
+        s.directional(["motor.tau[1]"], ["brush.F_s"], [1.0])
+    assert "a parameter exposed as an input, are not provided" in MESSAGES[-1]
+    s.close()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_round_trip_through_our_importer(workdir, reference, version):
+    # an exported loop loaded back as one co-simulation component (fmu.load) runs like the
+    # native blocks: export and import agree on names, units and the call sequence
+    import fmu
+    path = export(duct_cleaning("reproduction"), workdir / f"round_trip{version}.fmu",
+                  fmi_version=version, exposed_outputs=["tracker.error", "platform.position"])
+    system = System("wrapped")
+    component = system.add(fmu.load(path, name="loop"))
+    assert component.outputs["platform_position"].unit == "m"
+    result = system.simulate(0, 0.5, STEP)
+    for i in (1, 2):
+        expected = reference[f"tracker.error[{i}]"][:501]
+        got = result[f"loop.tracker_error[{i}]"]
+        assert np.max(np.abs(got - expected)) <= 1e-9 * np.max(np.abs(expected))

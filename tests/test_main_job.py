@@ -57,3 +57,16 @@ def test_inconsistent_output_interval_is_an_error_not_a_crash(tmp_path, capsys):
                  "--out", str(tmp_path)])
     assert code == 2
     assert "multiple of the step" in capsys.readouterr().err
+
+
+def test_load_sweep_writes_table_and_figure(tmp_path):
+    from cosim.duct_job import run_duct_cleaning
+    summary = run_duct_cleaning("reproduction", tmp_path, stop=1.0, load_sweep=True,
+                                sweep_forces=[0.0, 100.0], sweep_stop=1.0)
+    sweep = summary["load_sweep"]
+    assert sweep["F_s [N]"] == [0.0, 100.0]
+    known, ignored = sweep["max error, load known [m]"], sweep["max error, load ignored [m]"]
+    # with no load the two trackers are the same law; with load, ignoring it costs accuracy
+    assert known[0] == pytest.approx(ignored[0], rel=1e-12)
+    assert ignored[1] > known[1]
+    assert (tmp_path / "load_sweep.csv").exists() and (tmp_path / "load_sweep.png").exists()

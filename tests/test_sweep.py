@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.sweep import (Choice, Normal, Uniform, draw_samples, grid_points, make_batches,
+from cosim.sweeps import (Choice, Normal, Uniform, draw_samples, grid_points, make_batches,
                          split_parameters, sweep)
 from cosim.cli import main as cli_main
 from cosim.sweep_cli import parse_distribution, parse_values

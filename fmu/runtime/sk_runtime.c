@@ -215,7 +215,7 @@ int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, 
                      sk_var_name[v]);
             return SK_ERROR;
         }
-        if (caus == SK_CAUS_PARAMETER) {
+        if (sk_var_array[v] == SK_ARRAY_P) { /* parameters, also those exposed as inputs */
             int i = sk_var_index[v], f = sk_p_flags[i];
             double lo = sk_p_min[i], hi = sk_p_max[i], x = values[k];
             if (x < lo || ((f & 1) && x == lo) || x > hi || ((f & 2) && x == hi)) {
@@ -261,6 +261,11 @@ int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unk
         unsigned v = knowns[k];
         if (check_vr(m, v))
             return SK_ERROR;
+        if (sk_var_causality[v] == SK_CAUS_INPUT && sk_var_array[v] == SK_ARRAY_P) {
+            snprintf(m->msg, sizeof m->msg, "directional derivatives with respect to %s, a "
+                     "parameter exposed as an input, are not provided", sk_var_name[v]);
+            return SK_ERROR;
+        }
         if (sk_var_causality[v] == SK_CAUS_INPUT)
             dU[sk_var_index[v]] += seed[k];
         else if (sk_var_array[v] == SK_ARRAY_X)
