@@ -54,13 +54,11 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
     (defaults: free inputs, all outputs). step [s]: the fixed internal RK4 step (parameter
     ``solver_step``) and the DefaultExperiment step size. binary=False writes a sources-only
     FMU (no compiler needed); otherwise the binary for this platform is built with the system
-    C compiler (BuildError if there is none). model_exchange=True (FMI 2.0 only) adds the
-    model-exchange interface: states, der() variables and their dependencies.
+    C compiler (BuildError if there is none). model_exchange=True adds the model-exchange
+    interface: states, der() variables and their dependencies.
     """
     if fmi_version not in (2, 3):
         raise ExportError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
-    if model_exchange and fmi_version != 2:
-        raise ExportError("model exchange is provided for FMI 2.0 only")
     if not stop_time > start_time:
         raise ExportError(f"stop time {stop_time} s must be after start time {start_time} s")
     model = FusedModel(target, exposed_inputs, exposed_outputs, step, model_exchange)
@@ -164,6 +162,12 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
         for f in c_files:
             ET.SubElement(files, "File", name=f)
     else:
+        if model.model_exchange:
+            ET.SubElement(root, "ModelExchange", {
+                "modelIdentifier": ident, "needsExecutionTool": "false",
+                "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+                "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+                "needsCompletedIntegratorStep": "false"})
         ET.SubElement(root, "CoSimulation", {
             "modelIdentifier": ident, "needsExecutionTool": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
@@ -200,7 +204,8 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
         if v.causality in (PARAMETER, INPUT):
             real["start"] = _num(v.start)
         if v.derivative_of is not None:
-            real["derivative"] = str(v.derivative_of)  # FMI 2.0 index (= vr, 'time' unlisted)
+            # FMI 2.0: index of the state (= its vr, 'time' is not listed); 3.0: its vr
+            real["derivative"] = str(v.derivative_of)
         if fmi_version == 2:
             sv = ET.SubElement(mv, "ScalarVariable", attrs)
             ET.SubElement(sv, "Real", real)
@@ -213,18 +218,15 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
         assert model.variables[0].causality == INDEPENDENT
         me = model.model_exchange
 
-        def deps(v):  # model exchange: the knowns are the inputs and the states
-            return " ".join(str(d) for d in sorted(v.dependencies + (v.state_dependencies
-                                                                     if me else [])))
         derivatives = [(vr, v) for vr, v in enumerate(model.variables) if v.array == "DX"]
         if outputs:
             el = ET.SubElement(ms, "Outputs")
             for vr, v in outputs:
-                ET.SubElement(el, "Unknown", index=str(vr), dependencies=deps(v))
+                ET.SubElement(el, "Unknown", index=str(vr), dependencies=_dependencies(v, me))
         if derivatives:
             el = ET.SubElement(ms, "Derivatives")
             for vr, v in derivatives:
-                ET.SubElement(el, "Unknown", index=str(vr), dependencies=deps(v))
+                ET.SubElement(el, "Unknown", index=str(vr), dependencies=_dependencies(v, me))
         initial = [vr for vr, v in enumerate(model.variables) if v.causality == OUTPUT or
                    (me and v.array in ("X", "DX"))]
         if initial:
@@ -232,13 +234,26 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
             for vr in initial:
                 ET.SubElement(el, "Unknown", index=str(vr))
     else:
+        me = model.model_exchange
+
         for vr, v in outputs:
-            ET.SubElement(ms, "Output", valueReference=str(vr),
-                          dependencies=" ".join(str(d) for d in v.dependencies))
-        for vr, v in outputs:
-            ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
+            ET.SubElement(ms, "Output", valueReference=str(vr), dependencies=_dependencies(v, me))
+        for vr, v in enumerate(model.variables):
+            if v.array == "DX":
+                ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(vr),
+                              dependencies=_dependencies(v, me))
+        for vr, v in enumerate(model.variables):
+            if v.causality == OUTPUT or (me and v.array in ("X", "DX")):
+                ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _dependencies(v, model_exchange: bool) -> str:
+    """The dependencies attribute: value references of the knowns (FMI 2.0 indices are the
+    same numbers): the inputs, and for model exchange also the states."""
+    known = v.dependencies + (v.state_dependencies if model_exchange else [])
+    return " ".join(str(d) for d in sorted(known))
 
 
 def build_description(ident: str, c_files: Sequence[str]) -> bytes:

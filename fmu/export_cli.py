@@ -56,7 +56,7 @@ def add_parser(subparsers):
                    help="outputs to expose (default: the loop's recorded signals, or all "
                         "outputs of a block); the others stay readable as locals")
     p.add_argument("--model-exchange", action="store_true",
-                   help="FMI 2.0: also provide the model-exchange interface")
+                   help="also provide the model-exchange interface")
     p.add_argument("--sources-only", action="store_true",
                    help="write sources and modelDescription.xml but no binary (no compiler)")
     p.set_defaults(handler=run)

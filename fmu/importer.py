@@ -17,6 +17,7 @@ feedthrough as a native block has them, so the master wires, checks and schedule
 from __future__ import annotations
 
 import collections
+import math
 import logging
 import shutil
 import weakref
@@ -359,22 +360,50 @@ class FMUComponent(Component):
             return by_type
         return group(self._in_signals), group(self._out_signals)
 
+    def _input_plan(self):
+        """Per FMI type: setter, converter, buffer indices, unit offset/scale, value references,
+        and the values last written (None: unknown), built once per instance."""
+        if getattr(self, "_in_plan", None) is None:
+            plan = []
+            for fmi_type, signals in self._io[0].items():
+                _, setter, conv = self._accessors(fmi_type)
+                plan.append(dict(
+                    real=signals[0].kind == REAL, setter=setter, conv=conv, signals=signals,
+                    index=np.array([s.index for s in signals]),
+                    offset=np.array([s.unit.offset for s in signals]),
+                    scale=np.array([s.unit.scale for s in signals]),
+                    vrs=[s.vr for s in signals], last=None))
+                plan[-1]["identity"] = bool(np.all(plan[-1]["offset"] == 0)
+                                            and np.all(plan[-1]["scale"] == 1))
+            self._in_plan = plan
+        return self._in_plan
+
+    def _forget_written_inputs(self):
+        """After reset or a restored FMU state the FMU's inputs are no longer what we wrote."""
+        for group in getattr(self, "_in_plan", None) or ():
+            group["last"] = None
+
     def _write_inputs(self, t, discrete=True):
         """Inputs u to the FMU; ``discrete=False`` skips Integer/Boolean inputs (a model-exchange
-        FMU takes those only in event mode)."""
-        for fmi_type, signals in self._io[0].items():
-            if not discrete and signals[0].kind != REAL:
+        FMU takes those only in event mode). A group whose values did not change since the last
+        write is not sent again: the FMU keeps its inputs (FMI 2.0 3.2.3 / FMI 3.0 2.2.6)."""
+        for group in self._input_plan():
+            if not discrete and not group["real"]:
                 continue
-            _, setter, conv = self._accessors(fmi_type)
-            values = []
-            for s in signals:
-                v = (self.u[s.index] - s.unit.offset) / s.unit.scale
-                if not np.isfinite(v):
-                    raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
-                                         f"{s.variable.name!r}) is {self.u[s.index]} at "
-                                         f"t = {t:.9g} s", time=t, component=self.name)
-                values.append(conv(round(v)) if conv is int else conv(v))
-            self._call(t, setter, [s.vr for s in signals], values)
+            raw = self.u[group["index"]]
+            values = (raw if group["identity"] else (raw - group["offset"]) / group["scale"]).tolist()
+            if values == group["last"]:  # plain lists: far cheaper than numpy for a few values
+                continue
+            if not all(map(math.isfinite, values)):
+                s = group["signals"][first_non_finite(np.array(values))]
+                raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
+                                     f"{s.variable.name!r}) is {self.u[s.index]} at "
+                                     f"t = {t:.9g} s", time=t, component=self.name)
+            conv = group["conv"]
+            sent = [conv(round(v)) for v in values] if conv is int else \
+                (values if conv is float else [conv(v) for v in values])
+            self._call(t, group["setter"], group["vrs"], sent)
+            group["last"] = values
 
     def _read_outputs(self, t, ports=None):
         for fmi_type, signals in self._io[1].items():
@@ -415,6 +444,7 @@ class FMUComponent(Component):
         if self._mode != "instantiated":
             self._call(start_time, f.reset)
             self._mode = "instantiated"
+        self._forget_written_inputs()
         self.fmu_log.clear()
         self.event_times = []
         self.time = float(start_time)
@@ -496,6 +526,7 @@ class FMUComponent(Component):
     def set_state(self, state) -> None:
         setter = self._fmu.setFMUstate if self.fmi_version == 2 else self._fmu.setFMUState
         self._call(self.time, setter, state.pointer)
+        self._forget_written_inputs()
         self.time, self._mode = state.time, state.mode
         self._x[:], self._next_event = state.x, state.next_event
         if self.kind == "me" and self._mode == "running":

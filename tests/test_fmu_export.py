@@ -533,9 +533,11 @@ def test_cli_export(workdir, capsys):
         assert not any(n.startswith("binaries/") for n in zf.namelist())
     assert main(["export", "duct-cleaning", "--out", str(loop), "--outputs", "tracker.nope"]) == 2
     assert "tracker has no output 'nope'" in capsys.readouterr().err
+    motor = workdir / "cli" / "motor_me.fmu"
     assert main(["export", "motor", "--fmi-version", "3", "--model-exchange",
-                 "--out", str(loop)]) == 2
-    assert "model exchange is provided for FMI 2.0 only" in capsys.readouterr().err
+                 "--out", str(motor)]) == 0
+    assert validate_fmu(str(motor)) == []
+    assert fmpy.read_model_description(str(motor)).modelExchange is not None
 
 
 def test_fmi3_two_instances_and_misuse(unpacked, reference):
@@ -567,11 +569,13 @@ def test_fmi3_two_instances_and_misuse(unpacked, reference):
     second.close()
 
 
-# -- model exchange (FMI 2.0, opt-in) ----------------------------------------------------------
-def test_model_exchange_with_cvode_follows_exact_error_dynamics(workdir):
+# -- model exchange (opt-in) --------------------------------------------------------------------
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_with_cvode_follows_exact_error_dynamics(workdir, version):
     from test_compiled_engine import _exact_error
     system = duct_cleaning("exact", F_s=0.0)  # exact model, no load: e''' + 4e'' + 28e' + 75e = 0
-    path = export(system, workdir / "loop_me.fmu", step=STEP, stop_time=3.0, model_exchange=True)
+    path = export(system, workdir / f"loop_me{version}.fmu", fmi_version=version, step=STEP,
+                  stop_time=3.0, model_exchange=True)
     assert validate_fmu(str(path)) == []
     r = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", stop_time=3.0,
                           output_interval=0.1, relative_tolerance=1e-10,

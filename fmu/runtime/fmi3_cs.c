@@ -1,7 +1,8 @@
-/* FMI 3.0 co-simulation interface over the skidsteer-cosim runtime.
-   Every call checks the instance's state machine; a call in the wrong state returns
-   fmi3Error and logs why through logMessage. Model exchange, scheduled execution, clocks
-   and event mode are not provided: those calls return fmi3Error with a message. */
+/* FMI 3.0 co-simulation (and, if exported with it, model exchange) interface over the
+   skidsteer-cosim runtime. Every call checks the instance's state machine; a call in the
+   wrong state returns fmi3Error and logs why through logMessage. Scheduled execution,
+   clocks and co-simulation event mode are not provided: those calls return fmi3Error with
+   a message. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -12,9 +13,13 @@
 #include "sk_runtime.h"
 #include "sk_guid.h"
 
-enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16 };
-#define S_ANY (S_INSTANTIATED | S_INIT | S_STEP | S_TERMINATED | S_ERROR)
-#define S_READABLE (S_INIT | S_STEP | S_TERMINATED | S_ERROR)
+/* S_EVENT, S_CONT: model exchange event and continuous-time modes */
+enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16,
+       S_EVENT = 32, S_CONT = 64 };
+#define S_RUNNING (S_STEP | S_EVENT | S_CONT)
+#define S_ANY (S_INSTANTIATED | S_INIT | S_RUNNING | S_TERMINATED | S_ERROR)
+#define S_READABLE (S_INIT | S_RUNNING | S_TERMINATED | S_ERROR)
+#define S_ME_READ (S_INIT | S_EVENT | S_CONT | S_TERMINATED | S_ERROR)
 
 typedef struct {
     SkModel m;
@@ -23,6 +28,7 @@ typedef struct {
     char name[128];
     int state;
     int logging;
+    int model_exchange;
 } Instance;
 
 static const char *state_name(int s)
@@ -32,6 +38,8 @@ static const char *state_name(int s)
     case S_INIT: return "initialization mode";
     case S_STEP: return "step mode";
     case S_TERMINATED: return "terminated";
+    case S_EVENT: return "event mode";
+    case S_CONT: return "continuous-time mode";
     default: return "error";
     }
 }
@@ -97,44 +105,15 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     return fmi3OK;
 }
 
-fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
-                                          fmi3String resourcePath, fmi3Boolean visible,
-                                          fmi3Boolean loggingOn,
-                                          fmi3InstanceEnvironment instanceEnvironment,
-                                          fmi3LogMessageCallback logMessage)
-{
-    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
-    (void)loggingOn;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   SK_MODEL_NAME " supports co-simulation only");
-    return NULL;
-}
-
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible,
-                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+static Instance *create(fmi3String instanceName, fmi3String instantiationToken,
+                        fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                        fmi3LogMessageCallback logMessage)
 {
     Instance *c;
-    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
-    (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
-    (void)intermediateUpdate;
     if (!instantiationToken || strcmp(instantiationToken, SK_GUID) != 0) {
         if (logMessage)
             logMessage(instanceEnvironment, fmi3Error, "logStatusError",
                        "instantiation token does not match this binary's " SK_GUID);
-        return NULL;
-    }
-    if (eventModeUsed) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       SK_MODEL_NAME " has no event mode (hasEventMode = false)");
         return NULL;
     }
     c = (Instance *)calloc(1, sizeof(Instance));
@@ -147,6 +126,48 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     sk_init(&c->m, 0.0);
     c->state = S_INSTANTIATED;
     return c;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    Instance *c;
+    (void)resourcePath; (void)visible;
+    if (!SK_MODEL_EXCHANGE) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       SK_MODEL_NAME " was exported for co-simulation only");
+        return NULL;
+    }
+    c = create(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    if (c)
+        c->model_exchange = 1;
+    return c;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate;
+    if (eventModeUsed) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       SK_MODEL_NAME " has no co-simulation event mode (hasEventMode = false)");
+        return NULL;
+    }
+    return create(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
@@ -200,16 +221,21 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
     if (status != SK_OK)
         return from_runtime(c, status, "fmi3ExitInitializationMode");
     c->m.running = 1;
-    c->state = S_STEP;
+    c->state = c->model_exchange ? S_EVENT : S_STEP;
     return fmi3OK;
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance)
-{ return unsupported(instance, "fmi3EnterEventMode"); }
+{
+    Instance *c = allowed(instance, "fmi3EnterEventMode", S_EVENT | S_CONT);
+    if (!c) return fmi3Error;
+    c->state = S_EVENT;
+    return fmi3OK;
+}
 
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
-    Instance *c = allowed(instance, "fmi3Terminate", S_STEP | S_ERROR);
+    Instance *c = allowed(instance, "fmi3Terminate", S_RUNNING | S_ERROR);
     if (!c) return fmi3Error;
     c->state = S_TERMINATED;
     return fmi3OK;
@@ -241,7 +267,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
 {
-    Instance *c = allowed(instance, "fmi3SetFloat64", S_INSTANTIATED | S_INIT | S_STEP);
+    Instance *c = allowed(instance, "fmi3SetFloat64", S_INSTANTIATED | S_INIT | S_RUNNING);
     if (!c) return fmi3Error;
     if (nValues != nValueReferences || (nValues > 0 && (!valueReferences || !values))) {
         logf_(c, fmi3Error, "logStatusError", "fmi3SetFloat64: %lu values for %lu scalar "
@@ -249,7 +275,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         return fmi3Error;
     }
     return from_runtime(c, sk_set_real(&c->m, valueReferences, nValueReferences, values,
-                                       c->state != S_STEP), "fmi3SetFloat64");
+                                       !(c->state & S_RUNNING)), "fmi3SetFloat64");
 }
 
 /* all variables are Float64: other types exist for no value reference */
@@ -274,7 +300,7 @@ static fmi3Status no_variables(fmi3Instance instance, const char *fn, int states
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
                     size_t nValueReferences, const TYPE values[], size_t nValues) \
     { (void)valueReferences; (void)values; (void)nValues; \
-      return no_variables(instance, #NAME, S_INSTANTIATED | S_INIT | S_STEP, nValueReferences); }
+      return no_variables(instance, #NAME, S_INSTANTIATED | S_INIT | S_RUNNING, nValueReferences); }
 
 SK_GETTER(fmi3GetFloat32, fmi3Float32)
 SK_GETTER(fmi3GetInt8, fmi3Int8)
@@ -312,7 +338,7 @@ fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
                          const fmi3Binary values[], size_t nValues)
 {
     (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
-    return no_variables(instance, "fmi3SetBinary", S_INSTANTIATED | S_INIT | S_STEP,
+    return no_variables(instance, "fmi3SetBinary", S_INSTANTIATED | S_INIT | S_RUNNING,
                         nValueReferences);
 }
 
@@ -327,7 +353,7 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
                         size_t nValueReferences, const fmi3Clock values[])
 {
     (void)valueReferences; (void)values;
-    return no_variables(instance, "fmi3SetClock", S_INSTANTIATED | S_INIT | S_STEP,
+    return no_variables(instance, "fmi3SetClock", S_INSTANTIATED | S_INIT | S_RUNNING,
                         nValueReferences);
 }
 
@@ -453,7 +479,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
                                         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                         fmi3Float64 sensitivity[], size_t nSensitivity)
 {
-    Instance *c = allowed(instance, "fmi3GetDirectionalDerivative", S_INIT | S_STEP | S_TERMINATED);
+    Instance *c = allowed(instance, "fmi3GetDirectionalDerivative", S_INIT | S_RUNNING | S_TERMINATED);
     if (!c) return fmi3Error;
     if (nSeed != nKnowns || nSensitivity != nUnknowns) {
         logf_(c, fmi3Error, "logStatusError", "fmi3GetDirectionalDerivative: %lu seeds for %lu "
@@ -552,67 +578,155 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
 {
-    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined; (void)nextEventTime;
-    return unsupported(instance, "fmi3UpdateDiscreteStates");
+    Instance *c = allowed(instance, "fmi3UpdateDiscreteStates", S_EVENT);
+    if (!c) return fmi3Error;
+    /* no discrete states, no time events: nothing ever changes at an event */
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
 }
 
-/* ---- model exchange: not provided ---- */
+/* ---- model exchange (instances from fmi3InstantiateModelExchange) ---- */
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
-{ return unsupported(instance, "fmi3EnterContinuousTimeMode"); }
+{
+    Instance *c = allowed(instance, "fmi3EnterContinuousTimeMode", S_EVENT);
+    if (!c) return fmi3Error;
+    c->state = S_CONT;
+    return fmi3OK;
+}
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
                                        fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    return unsupported(instance, "fmi3CompletedIntegratorStep");
+    Instance *c = allowed(instance, "fmi3CompletedIntegratorStep", S_CONT);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi3Error;
+    if (enterEventMode) *enterEventMode = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    return fmi3OK;
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
-{ (void)time; return unsupported(instance, "fmi3SetTime"); }
+{
+    Instance *c = allowed(instance, "fmi3SetTime", S_EVENT | S_CONT);
+    if (!c) return fmi3Error;
+    if (!isfinite(time)) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3SetTime: time %g is not finite", time);
+        return fmi3Error;
+    }
+    c->m.time = time;
+    c->m.dirty = 1;
+    return fmi3OK;
+}
+
+static int count_ok(Instance *c, const char *fn, size_t n, const void *array)
+{
+    if (n != (size_t)SK_NX || (n > 0 && !array)) {
+        logf_(c, fmi3Error, "logStatusError", "%s: %lu values, %s has %d continuous states", fn,
+              (unsigned long)n, SK_MODEL_NAME, SK_NX);
+        return 0;
+    }
+    return 1;
+}
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                    size_t nContinuousStates)
 {
-    (void)continuousStates; (void)nContinuousStates;
-    return unsupported(instance, "fmi3SetContinuousStates");
+    Instance *c = allowed(instance, "fmi3SetContinuousStates", S_EVENT | S_CONT);
+    size_t i;
+    if (!c || !count_ok(c, "fmi3SetContinuousStates", nContinuousStates, continuousStates))
+        return fmi3Error;
+    for (i = 0; i < nContinuousStates; i++) {
+        if (!isfinite(continuousStates[i])) {
+            logf_(c, fmi3Error, "logStatusError", "fmi3SetContinuousStates: %s = %g is not "
+                  "finite", sk_var_name[sk_x_vr[i]], continuousStates[i]);
+            return fmi3Error;
+        }
+    }
+    for (i = 0; i < nContinuousStates; i++)
+        c->m.X[i] = continuousStates[i];
+    c->m.dirty = 1;
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates)
 {
-    (void)derivatives; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
+    Instance *c = allowed(instance, "fmi3GetContinuousStateDerivatives", S_ME_READ);
+    size_t i;
+    int status;
+    if (!c || !count_ok(c, "fmi3GetContinuousStateDerivatives", nContinuousStates, derivatives))
+        return fmi3Error;
+    status = sk_derivatives(&c->m);
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi3GetContinuousStateDerivatives");
+    for (i = 0; i < nContinuousStates; i++)
+        derivatives[i] = c->m.DX[i];
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
                                   size_t nEventIndicators)
 {
-    (void)eventIndicators; (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetEventIndicators");
+    Instance *c = allowed(instance, "fmi3GetEventIndicators", S_ME_READ);
+    (void)eventIndicators;
+    if (!c) return fmi3Error;
+    if (nEventIndicators != 0) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetEventIndicators: %s has no event "
+              "indicators, %lu asked", SK_MODEL_NAME, (unsigned long)nEventIndicators);
+        return fmi3Error;
+    }
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
                                    size_t nContinuousStates)
 {
-    (void)continuousStates; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStates");
+    Instance *c = allowed(instance, "fmi3GetContinuousStates", S_ME_READ);
+    size_t i;
+    int status;
+    if (!c || !count_ok(c, "fmi3GetContinuousStates", nContinuousStates, continuousStates))
+        return fmi3Error;
+    status = sk_refresh(&c->m); /* in initialization mode: states from the *_start values */
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi3GetContinuousStates");
+    for (i = 0; i < nContinuousStates; i++)
+        continuousStates[i] = c->m.X[i];
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
                                              size_t nContinuousStates)
 {
-    (void)nominals; (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
+    Instance *c = allowed(instance, "fmi3GetNominalsOfContinuousStates", S_INSTANTIATED | S_ME_READ);
+    size_t i;
+    if (!c || !count_ok(c, "fmi3GetNominalsOfContinuousStates", nContinuousStates, nominals))
+        return fmi3Error;
+    for (i = 0; i < nContinuousStates; i++)
+        nominals[i] = sk_x_nominal[i];
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
-{ (void)nEventIndicators; return unsupported(instance, "fmi3GetNumberOfEventIndicators"); }
+{
+    Instance *c = allowed(instance, "fmi3GetNumberOfEventIndicators", S_ANY);
+    if (!c || !nEventIndicators) return fmi3Error;
+    *nEventIndicators = 0;
+    return fmi3OK;
+}
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
-{ (void)nContinuousStates; return unsupported(instance, "fmi3GetNumberOfContinuousStates"); }
+{
+    Instance *c = allowed(instance, "fmi3GetNumberOfContinuousStates", S_ANY);
+    if (!c || !nContinuousStates) return fmi3Error;
+    *nContinuousStates = (size_t)SK_NX;
+    return fmi3OK;
+}
 
 /* ---- co-simulation ---- */
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
