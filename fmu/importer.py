@@ -17,6 +17,7 @@ feedthrough as a native block has them, so the master wires, checks and schedule
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 import logging
 import shutil
@@ -125,6 +126,31 @@ def _tracked(cls):
     return type(f"{cls.__name__}Tracked", (cls,), {"_call": _call})
 
 
+# fmpy's C logger proxy (fmpy.logging.addLoggerProxy) keeps ONE process-wide pointer to the
+# Python logger registered last. Registering a logger per FMU would leave that pointer dangling
+# once the FMU is freed (a segfault at the next FMI 2.0 log message) and send every message to
+# the newest FMU. So one dispatcher lives for the whole process, and each instance's
+# componentEnvironment is a key that routes its messages to its own sink.
+_SINKS: "weakref.WeakValueDictionary[int, _LogSink]" = weakref.WeakValueDictionary()
+_SINK_KEYS = itertools.count(1)
+_FMI2_DISPATCHER = None
+
+
+def _fmi2_dispatcher(logger_type):
+    global _FMI2_DISPATCHER
+    if _FMI2_DISPATCHER is None:
+        def dispatch(env, instance, status, category, message):
+            sink = _SINKS.get(env or 0)
+            if sink is not None:
+                sink.fmi2(env, instance, status, category, message)
+            else:  # an instance whose component is gone: still say what it said
+                log.log(_LEVELS.get(status, logging.ERROR), "%s: %s",
+                        (instance or b"?").decode(errors="replace"),
+                        (message or b"").decode(errors="replace"))
+        _FMI2_DISPATCHER = logger_type(dispatch)
+    return _FMI2_DISPATCHER
+
+
 class _LogSink:
     """Receives the FMU's log messages and Warning statuses. It holds the component only
     weakly: the fmpy object and its C callbacks point here, and the finalizer that frees
@@ -134,6 +160,8 @@ class _LogSink:
         self.name = component.name
         self.messages: collections.deque = collections.deque(maxlen=50)
         self._component = weakref.ref(component)
+        self.key = next(_SINK_KEYS)
+        _SINKS[self.key] = self
 
     def record(self, status, category, message):
         text = f"[{status_name(status)}] {category}: {message}"
@@ -280,9 +308,10 @@ class FMUComponent(Component):
                                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
                 from fmpy.logging import addLoggerProxy
                 cb = fmi2CallbackFunctions()
-                cb.logger = fmi2CallbackLoggerTYPE(self._sink.fmi2)
+                cb.logger = _fmi2_dispatcher(fmi2CallbackLoggerTYPE)
                 cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
                 cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+                cb.componentEnvironment = self._sink.key  # routes this instance's messages
                 addLoggerProxy(byref(cb))  # formats the variadic message in C
                 fmu.instantiate(callbacks=cb, loggingOn=self.logging_on)  # fmu keeps cb
             else:

@@ -617,3 +617,21 @@ def test_exported_motor_fmu_replaces_the_native_motor(tmp_path, version):
     assert a["motor.at_limit[1]"].sum() > 0  # the saturation is exercised
     for name in a.dtype.names:
         assert np.max(np.abs(a[name] - b[name])) <= 1e-9 * (1 + np.max(np.abs(a[name]))), name
+
+
+def test_log_messages_reach_their_own_instance_after_another_is_freed(test_fmus):
+    """fmpy keeps one process-wide logger pointer: freeing one FMU must not leave it dangling,
+    and each instance's messages must land in its own log."""
+    import gc
+
+    from fmpy.fmi1 import FMICallException
+    second = fmu.load(test_fmus["gain2"], "second")
+    first = fmu.load(test_fmus["gain2"], "first")  # instantiated last: fmpy's pointer is its
+    for comp in (second, first):
+        comp.setup(0.0)
+    first.close()
+    del first
+    gc.collect()
+    with pytest.raises(FMICallException):
+        second._fmu.getString([0])  # the test FMU logs an error: it has no String variables
+    assert any("no String variables" in m for m in second.fmu_log)
