@@ -10,7 +10,8 @@ import sys
 SCENARIOS = ("duct-cleaning",)
 
 
-def _positive_float(text):
+def positive_float(text):
+    """argparse type: a number > 0 (times and steps in seconds)."""
     try:
         value = float(text)
     except ValueError:
@@ -28,9 +29,9 @@ def _add_run(subparsers):
     p.add_argument("--preset", choices=[k for k in PRESETS], default="paper",
                    help="parameter preset (docs/presets.md); default: paper")
     p.add_argument("--out", default="out", help="output folder (default: ./out)")
-    p.add_argument("--stop", type=_positive_float, default=DURATION, help="stop time [s]")
-    p.add_argument("--step", type=_positive_float, default=1e-3, help="macro step [s]")
-    p.add_argument("--output-interval", type=_positive_float, default=0.01,
+    p.add_argument("--stop", type=positive_float, default=DURATION, help="stop time [s]")
+    p.add_argument("--step", type=positive_float, default=1e-3, help="macro step [s]")
+    p.add_argument("--output-interval", type=positive_float, default=0.01,
                    help="output interval [s], a multiple of the step")
     p.add_argument("--engine", choices=("cosim", "monolithic", "compiled"), default="cosim")
     p.add_argument("--brush-force", type=float, default=50.0, help="brush force F_s [N]")
@@ -38,7 +39,7 @@ def _add_run(subparsers):
                    help="tracker model without the brush load (default: the paper's scheme)")
     p.add_argument("--load-sweep", action="store_true",
                    help="also sweep the brush force 0..100 N, tracker knowing/ignoring the load")
-    p.add_argument("--sweep-stop", type=_positive_float, default=None,
+    p.add_argument("--sweep-stop", type=positive_float, default=None,
                    help="stop time of each sweep run [s] (default: --stop)")
     p.set_defaults(handler=_run)
 

@@ -103,12 +103,22 @@ class BlockComponent(Component):
             self._group_functions[key] = (self.block.output_function(idx), np.array(idx, int))
         return self._group_functions[key]
 
+    def _call(self, fn, t, x):
+        # Plain lists: scalar arithmetic on Python floats is about 3x faster than on numpy
+        # scalars. Python floats raise where IEEE arithmetic gives inf or nan; then the call
+        # is redone on numpy scalars so that the master's finite checks name the state or port.
+        try:
+            return fn(t, x.tolist(), self.u.tolist(), self.block.parameter_args)
+        except (OverflowError, ZeroDivisionError):
+            with np.errstate(all="ignore"):
+                return fn(t, x, self.u, self.block.parameter_args)
+
     def evaluate(self, t, outputs=None):
         fn, idx = self._group(outputs)
-        self.y[idx] = fn(t, self.x, self.u, self.block.parameter_args)
+        self.y[idx] = self._call(fn, t, self.x)
 
     def derivatives(self, t, x):
-        return np.array(self._f(t, x, self.u, self.block.parameter_args))
+        return np.array(self._call(self._f, t, x))
 
     def do_step(self, t, h):
         if self.block.n_states == 0:

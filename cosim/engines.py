@@ -194,6 +194,17 @@ class Engine:
 class CosimEngine(Engine):
     """Held-input co-simulation, Gauss-Seidel or Jacobi."""
 
+    def __init__(self, system, **kwargs):
+        super().__init__(system, **kwargs)
+        order = self.schedule.step_order
+        readers = {name: set() for name in order}
+        for con in system.connections:
+            readers[con.source_ref.component].add(con.target_ref.component)
+        # Gauss-Seidel refreshes a component's outputs after its step only if a component
+        # stepped after it reads them; everything is re-evaluated at t + h anyway.
+        self._read_later = {name: bool(readers[name] & set(order[k + 1:]))
+                            for k, name in enumerate(order)}
+
     def advance(self, t, h):
         order = [self.components[n] for n in self.schedule.step_order]
         if self.order == "jacobi":
@@ -207,7 +218,8 @@ class CosimEngine(Engine):
             self.pull_inputs(comp)
             comp.do_step(t, h)
             self.check_states(t + h, comp)
-            comp.evaluate(t + h)  # fresh outputs for the components stepped after this one
+            if self._read_later[comp.name]:
+                comp.evaluate(t + h)  # fresh outputs for the components stepped after this one
 
 
 class MonolithicEngine(Engine):

@@ -174,7 +174,9 @@ class CompiledEngine(Engine):
         clock = Clock(start, stop, step, output_interval)
         names, arrays, indices = self._record_plan(record)
         capacity = clock.n_outputs()
-        out = np.empty((capacity, len(names) + 1))
+        # C writes rows straight into the result array (all float64, packed): no second copy
+        full = np.empty(capacity, dtype=_result_dtype(names))
+        out = full.view(np.float64).reshape(capacity, len(names) + 1)
         rows = ctypes.c_longlong(0)
         fail_t = ctypes.c_double(clock.start)
         handle = self.lib.sk_engine_new()
@@ -189,7 +191,7 @@ class CompiledEngine(Engine):
                 clock.D, int(self.substeps), len(names), a, i,
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
                 ctypes.byref(rows), ctypes.byref(fail_t))
-            result = _structured(names, out[:rows.value])
+            result = full if rows.value == capacity else full[:rows.value].copy()
             if status != 0:
                 raise self._failure(handle, status, result, fail_t.value)
             return result
@@ -212,12 +214,8 @@ class CompiledEngine(Engine):
                                f"{step_time:.9g} s", result=result, time=step_time)
 
 
-def _structured(names, data) -> np.ndarray:
-    dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
-    out = np.empty(len(data), dtype=dtype)
-    for j, name in enumerate(dtype.names):
-        out[name] = data[:, j]
-    return out
+def _result_dtype(names) -> np.dtype:
+    return np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
 
 
 def make_compiled_engine(system, **kwargs) -> Engine:

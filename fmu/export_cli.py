@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from cosim.cli import positive_float
+
 
 def _blocks():
     from blocks.brush import BrushArmLoad
@@ -20,16 +22,6 @@ def _blocks():
 
 
 SYSTEMS = ("duct-cleaning", "platform", "tracker", "brush", "motor", "reference")
-
-
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return value
 
 
 def add_parser(subparsers):
@@ -45,9 +37,9 @@ def add_parser(subparsers):
     p.add_argument("--preset", choices=list(PRESETS), default="reproduction",
                    help="duct-cleaning parameter preset (default: reproduction)")
     p.add_argument("--motor-lag", action="store_true", help="duct-cleaning: motor lag states")
-    p.add_argument("--step", type=_positive, default=1e-3,
+    p.add_argument("--step", type=positive_float, default=1e-3,
                    help="fixed internal RK4 step [s] (parameter solver_step); default 1e-3")
-    p.add_argument("--stop-time", type=_positive, default=None,
+    p.add_argument("--stop-time", type=positive_float, default=None,
                    help=f"DefaultExperiment stop time [s] (default: {DURATION:g} for the loop, 1)")
     p.add_argument("--inputs", nargs="*", default=None, metavar="COMP.PORT",
                    help="inputs to expose (default: every input neither connected nor fixed); "

@@ -57,7 +57,13 @@ static int check_outputs(SkModel *m, double t)
 
 int sk_outputs(SkModel *m, double t)
 {
+#if SK_NFMU > 0
+    int status = sk_mixed_outputs(m, t); /* native groups and nested FMUs, schedule order */
+    if (status != SK_OK)
+        return status;
+#else
     sk_eval_outputs(t, m->X, m->U, m->Y, m->P);
+#endif
     return check_outputs(m, t);
 }
 
@@ -74,6 +80,15 @@ int sk_refresh(SkModel *m)
     return status;
 }
 
+#if SK_NFMU > 0
+/* A model nesting FMUs is co-simulation only (see sk_nest.c): no derivatives to ask for. */
+int sk_derivatives(SkModel *m)
+{
+    snprintf(m->msg, sizeof m->msg, "%s nests external FMUs: it is co-simulation only and has "
+             "no state derivatives", SK_MODEL_NAME);
+    return SK_ERROR;
+}
+#else
 /* dx/dt at (t, x): all outputs in schedule order, then the inputs of stateful blocks. */
 static int stage(SkModel *m, double t, const double *x, double *dx)
 {
@@ -105,6 +120,7 @@ int sk_derivatives(SkModel *m)
     }
     return SK_OK;
 }
+#endif
 
 int sk_substeps(SkModel *m, double h, int *n)
 {
@@ -126,6 +142,22 @@ int sk_substeps(SkModel *m, double h, int *n)
     return SK_OK;
 }
 
+#if SK_NFMU > 0
+/* Held-input co-simulation of native blocks and nested FMUs, as cosim.engines.CosimEngine
+   (Gauss-Seidel): the generated sk_mixed_step steps every component in the master's order,
+   then all outputs are evaluated at t_end. */
+int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
+{
+    if (h > 0.0) {
+        int status = sk_mixed_step(m, t, h, substeps);
+        if (status != SK_OK)
+            return status;
+    }
+    m->time = t_end;
+    m->dirty = 1;
+    return sk_refresh(m);
+}
+#else
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
 {
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
@@ -160,6 +192,7 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
     m->dirty = 1;
     return sk_refresh(m);
 }
+#endif
 
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
 {
@@ -279,11 +312,18 @@ int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unk
     status = sk_refresh(m);
     if (status != SK_OK)
         return status;
+#if SK_NFMU > 0
+    (void)C; (void)D; (void)dY; (void)sensitivity;
+    snprintf(m->msg, sizeof m->msg, "directional derivatives are not provided: %s nests "
+             "external FMUs", SK_MODEL_NAME);
+    return SK_ERROR;
+#else
     memset(dY, 0, sizeof dY);
     sk_directional(m->time, m->X, m->U, m->P, m->Y, dX, dU, dY, C, D);
     for (k = 0; k < n_unknowns; k++)
         sensitivity[k] = dY[sk_var_index[unknowns[k]]];
     return SK_OK;
+#endif
 }
 
 /* A serialized state: this header, then the SkModel bytes. The counts tie it to the model. */

@@ -14,6 +14,12 @@
 #define SK_OK 0
 #define SK_ERROR 1          /* bad call or argument: m->msg says why */
 #define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
+#define SK_NESTED 3         /* a nested FMU returned Discard/Error/Fatal: m->msg names it */
+
+/* number of external FMUs nested in the model (sk_nest.c); 0 unless sk_model.h says */
+#ifndef SK_NFMU
+#define SK_NFMU 0
+#endif
 
 /* which value failed: an output (index into Y) or a state (index into X) */
 #define SK_FAIL_OUTPUT 1
@@ -51,6 +57,7 @@ typedef struct {
     int fail_kind, fail_index;
     double fail_time, fail_value;
     char msg[512];
+    void *nest;                  /* nested FMU instances (sk_nest.c), NULL without any */
 } SkModel;
 
 /* generated (sk_model.c) */
@@ -83,5 +90,55 @@ int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unk
 size_t sk_serialized_size(void);
 void sk_serialize(const SkModel *m, int machine_state, char *out);
 int sk_deserialize(SkModel *m, int *machine_state, const char *in, size_t size);
+
+#if SK_NFMU > 0
+/* ---- nested external FMUs (FMI 2.0 co-simulation), sk_nest.c ---- */
+#define SK_NEST_REAL 0
+#define SK_NEST_INTEGER 1
+#define SK_NEST_BOOLEAN 2
+typedef struct {
+    unsigned vr;
+    int type;                    /* SK_NEST_REAL, _INTEGER or _BOOLEAN */
+    int index;                   /* into U (inputs) or Y (outputs) */
+    double scale, offset;        /* ours = scale * FMU's + offset */
+    const char *name;            /* the FMU's variable name */
+} SkNestVar;
+typedef struct {
+    unsigned vr;
+    int type;
+    double value;
+    const char *name;
+} SkNestStart;
+typedef struct {
+    const char *instance;        /* component name = folder under the resource root */
+    const char *file;            /* the FMU file it came from (for messages) */
+    const char *identifier, *guid;
+    const char *library;         /* binary, relative to the instance folder */
+    int n_in, n_out, n_start;
+    const SkNestVar *in, *out;
+    const SkNestStart *start;
+} SkNestInfo;
+/* generated (sk_model.c) */
+extern const SkNestInfo sk_nest_info[SK_NFMU];
+int sk_mixed_outputs(SkModel *m, double t);
+int sk_mixed_step(SkModel *m, double t, double h, int n);
+/* runtime (sk_nest.c) */
+typedef void (*SkNestLogger)(void *env, int status, const char *category, const char *text);
+int sk_nest_open(SkModel *m, const char *resource_location, SkNestLogger logger, void *env,
+                 int logging_on);
+void sk_nest_close(SkModel *m);
+int sk_nest_begin(SkModel *m, double start_time);
+int sk_nest_reset(SkModel *m);
+void sk_nest_terminate(SkModel *m);
+int sk_nest_write(SkModel *m, int f, double t);
+int sk_nest_read(SkModel *m, int f, double t, const int *which, int n);
+int sk_nest_step(SkModel *m, int f, double t, double h);
+int sk_nest_substeps(SkModel *m, int component, int n);
+void sk_nest_set_substeps(SkModel *m, int component, int n);
+const char *sk_nest_log(SkModel *m, int *warnings);
+typedef void (*SkDerivFn)(double t, const double *x, const double *u, const double *p, double *dx);
+void sk_rk4_held(SkDerivFn f, double t, double h, int n, double *x, int nx, const double *u,
+                 const double *p, SkModel *work);
+#endif
 
 #endif
