@@ -34,6 +34,8 @@ from cosim.component import BlockComponent
 from cosim.schedule import AlgebraicLoopError, build_schedule
 from cosim.system import System, WiringError
 
+from . import nesting
+
 #: kinds of variable (the FMI causality) and the flat array each lives in
 PARAMETER, INPUT, OUTPUT, LOCAL, INDEPENDENT = "parameter", "input", "output", "local", "independent"
 ARRAY_CODE = {"T": 0, "P": 1, "U": 2, "Y": 3, "X": 4, "DX": 5}
@@ -99,10 +101,18 @@ class FusedModel:
             system = target
         else:
             raise ExportError(f"cannot export {target!r}: expected a Block or a cosim.System")
-        foreign = [n for n, c in system.components.items() if not isinstance(c, BlockComponent)]
+        foreign = [n for n, c in system.components.items()
+                   if not isinstance(c, BlockComponent) and not nesting.is_fmu(c)]
         if foreign:
-            raise ExportError(f"{system.name}: only native blocks can be generated as C; not "
-                              f"native: {', '.join(foreign)}")
+            raise ExportError(f"{system.name}: only native blocks and FMUs can be generated as "
+                              f"C; neither: {', '.join(foreign)}")
+        for c in system.components.values():
+            if nesting.is_fmu(c):
+                nesting.check_nestable(system.name, c)
+                if model_exchange:
+                    raise ExportError(f"{system.name}: nests FMU {c.name} ({c.path.name}): a "
+                                      f"model nesting FMUs is co-simulation only "
+                                      f"(model_exchange=False)")
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ExportError(f"{system.name}: solver step must be a positive number of "
                               f"seconds, got {step!r}")
@@ -116,7 +126,7 @@ class FusedModel:
         self.layouts: dict[str, ComponentLayout] = {}
         np_, nx, nu, ny = 0, 0, 0, 0
         for cname, comp in system.components.items():
-            b = comp.block
+            b = nesting.NestedFMU(comp) if nesting.is_fmu(comp) else comp.block
             self.layouts[cname] = ComponentLayout(cname, b, np_, nx, nu, ny)
             np_ += len(b.equations.parameters)
             nx, nu, ny = nx + b.n_states, nu + b.n_inputs, ny + b.n_outputs
@@ -125,6 +135,8 @@ class FusedModel:
         self.NP = self.n_block_params + len(self.fixed) + 1
         self.p_step = self.NP - 1
         self.model_exchange = bool(model_exchange)
+        #: names of the nested FMU components (fmu.nesting), in component order
+        self.nested = nesting.nested_names(self)
         self.variables = self._variable_table(exposed_outputs)
 
     # -- inputs: connected, fixed or exposed ---------------------------------------------------
@@ -392,6 +404,7 @@ class FusedModel:
             f"#define SK_NY {self.NY}", f"#define SK_NVARS {len(self.variables)}",
             f"#define SK_P_STEP {self.p_step}", f"#define SK_NCD {ncd}",
             f"#define SK_MODEL_EXCHANGE {int(self.model_exchange)}",
+            *(nesting.header_lines(self) if self.nested else []),
             "#endif", ""])
 
     def _source(self) -> str:
@@ -403,12 +416,18 @@ class FusedModel:
         group_fn = {}
         for cname, lay in self.layouts.items():
             ci = comp_index[cname]
+            if cname in self.nested:
+                parts.append(f"/* ---- component {cname}: nested FMU {lay.block.component.path.name} ---- */")
+                continue
             code = _block_code(lay.block, tuple(tuple(g.outputs) for g in groups_of[cname]))
+            if self.nested:  # no directional derivatives through nested FMUs: no Jacobians
+                code = code[:code.index("static void @jac")]
             parts.append(f"/* ---- component {cname}: {type(lay.block).__name__} ---- */")
             parts.append(code.replace("@", f"c{ci}_"))
             for k, g in enumerate(groups_of[cname]):
                 group_fn[id(g)] = f"c{ci}_out{k}"
-        parts.append(self._fused(group_fn, comp_index))
+        parts.append(nesting.mixed_source(self, group_fn, comp_index) if self.nested
+                     else self._fused(group_fn, comp_index))
         parts.append(self._tables())
         return "\n".join(parts)
 

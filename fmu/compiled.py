@@ -17,6 +17,7 @@ import os
 import shutil
 import tempfile
 import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from cosim.clock import Clock
 from cosim.engines import Engine, MonolithicEngine
 from cosim.results import NonFiniteError, SimulationError
 
-from . import build
+from . import build, nesting
 from .codegen import ARRAY_CODE, ExportError, FusedModel
 
 log = logging.getLogger(__name__)
@@ -43,10 +44,11 @@ def cache_dir() -> Path:
 def build_library(model: FusedModel, compiler: str) -> ctypes.CDLL:
     """Compile (or reuse) the engine library of ``model``; loaded once per process."""
     sources = model.sources(values=False)  # values are passed at run time
+    runtime = _RUNTIME_SOURCES + ((nesting.NEST_SOURCE,) if model.nested else ())
     h = hashlib.sha256()
     for name in sorted(sources):
         h.update(name.encode() + b"\0" + sources[name].encode() + b"\0")
-    for name in ("sk_runtime.h", *_RUNTIME_SOURCES):
+    for name in ("sk_runtime.h", *runtime):
         h.update((build.RUNTIME_DIR / name).read_bytes())
     h.update(" ".join(build.CFLAGS).encode() + build.compiler_identity(compiler).encode())
     key = h.hexdigest()[:24]
@@ -64,8 +66,9 @@ def build_library(model: FusedModel, compiler: str) -> ctypes.CDLL:
                     (work / name).write_text(text)
                 built = build.compile_shared(
                     [work / "sk_model.c", work / "sk_start_values.c",
-                     *[build.RUNTIME_DIR / s for s in _RUNTIME_SOURCES]],
-                    work / lib_path.name, [work, build.RUNTIME_DIR], compiler)
+                     *[build.RUNTIME_DIR / s for s in runtime]],
+                    work / lib_path.name, [work, build.RUNTIME_DIR, build.INCLUDE_DIR / "fmi2"],
+                    compiler)
                 for name in sources:
                     os.replace(work / name, folder / name)
                 os.replace(built, lib_path)
@@ -104,6 +107,11 @@ def _declare(lib):
     lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
     lib.sk_engine_run.argtypes = [P, LL, LL, LL, LL, LL, I, I, ip, ip, dp, LL, llp, dp]
     lib.sk_engine_run.restype = I
+    lib.sk_engine_nest_open.argtypes = [P, ctypes.c_char_p, I]
+    lib.sk_engine_nest_open.restype = I
+    lib.sk_engine_nest_log.argtypes = [P, ip]
+    lib.sk_engine_nest_log.restype = ctypes.c_char_p
+    lib.sk_engine_nest_substeps.argtypes = [P, I, I]
 
 
 class CompiledEngine(Engine):
@@ -116,6 +124,14 @@ class CompiledEngine(Engine):
         super().__init__(system, **kwargs)
         self.substeps = substeps or max([c.substeps for c in self.components.values()] or [1])
         self.model = FusedModel(system, exposed_inputs=[])
+        if self.model.nested:  # held-input co-simulation in C, see fmu.nesting
+            if self.order != "gauss-seidel":
+                raise ValueError(f"{system.name}: the compiled engine runs a system with FMUs "
+                                 f"in Gauss-Seidel order only; use engine='cosim' for "
+                                 f"order={self.order!r}")
+            self._nest_dir = tempfile.mkdtemp(prefix="sk_nested_")
+            weakref.finalize(self, shutil.rmtree, self._nest_dir, True)
+            nesting.extract(self.model, Path(self._nest_dir))
         compiler = compiler or build.find_compiler()
         if compiler is None:
             raise build.BuildError(f"{system.name}: no C compiler found for the compiled engine "
@@ -184,6 +200,8 @@ class CompiledEngine(Engine):
             raise MemoryError(f"{self.system.name}: cannot allocate the compiled model")
         try:
             self._load_values(handle)
+            if self.model.nested:
+                self._open_nested(handle)
             a = (ctypes.c_int * max(len(arrays), 1))(*arrays)
             i = (ctypes.c_int * max(len(indices), 1))(*indices)
             status = self.lib.sk_engine_run(
@@ -192,11 +210,33 @@ class CompiledEngine(Engine):
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
                 ctypes.byref(rows), ctypes.byref(fail_t))
             result = full if rows.value == capacity else full[:rows.value].copy()
+            if self.model.nested:
+                self._report_nested(handle)
             if status != 0:
                 raise self._failure(handle, status, result, fail_t.value)
             return result
         finally:
             self.lib.sk_engine_free(handle)
+
+    def _open_nested(self, handle):
+        """Load and instantiate the nested FMUs; native blocks keep their own substeps."""
+        logging_on = any(getattr(self.components[c], "logging_on", False)
+                         for c in self.model.nested)
+        if self.lib.sk_engine_nest_open(handle, os.fsencode(self._nest_dir), int(logging_on)):
+            message = self.lib.sk_engine_message(handle).decode(errors="replace")
+            raise SimulationError(f"{self.system.name} (compiled): {message}")
+        for ci, (cname, comp) in enumerate(self.components.items()):
+            if cname not in self.model.nested:
+                self.lib.sk_engine_nest_substeps(handle, ci, int(comp.substeps))
+
+    def _report_nested(self, handle):
+        warnings = ctypes.c_int(0)
+        text = self.lib.sk_engine_nest_log(handle, ctypes.byref(warnings)).decode(errors="replace")
+        if warnings.value:
+            log.warning("%s (compiled): %d Warning(s) from nested FMUs; latest messages:\n%s",
+                        self.system.name, warnings.value, text)
+        elif text:
+            log.debug("%s (compiled): nested FMU messages:\n%s", self.system.name, text)
 
     def _failure(self, handle, status, result, step_time):
         message = self.lib.sk_engine_message(handle).decode(errors="replace")
@@ -204,6 +244,9 @@ class CompiledEngine(Engine):
         t, value = ctypes.c_double(), ctypes.c_double()
         self.lib.sk_engine_failure(handle, ctypes.byref(kind), ctypes.byref(index),
                                    ctypes.byref(t), ctypes.byref(value))
+        if status == 3 and kind.value == 3:  # a nested FMU failed: the message names it
+            return SimulationError(f"{self.system.name} (compiled): {message}", result=result,
+                                   time=t.value, component=self.model.nested[index.value])
         if status == 2:
             names = self.model.output_element_names() if kind.value == 1 else \
                 self.model.state_element_names()

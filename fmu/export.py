@@ -25,7 +25,7 @@ from blocks.block import Block
 from blocks.units import BASE_UNITS, parse_unit
 from cosim.system import System
 
-from . import build
+from . import build, nesting
 from .codegen import INDEPENDENT, INPUT, OUTPUT, PARAMETER, ExportError, FusedModel, _c_string
 
 GENERATION_TOOL = "skidsteer-cosim 0.1.0 (fmu.export)"
@@ -62,6 +62,10 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
     if not stop_time > start_time:
         raise ExportError(f"stop time {stop_time} s must be after start time {start_time} s")
     model = FusedModel(target, exposed_inputs, exposed_outputs, step, model_exchange)
+    if model.nested and fmi_version != 2:
+        comp = model.layouts[model.nested[0]].block.component
+        raise ExportError(f"{model.name}: nests FMU {comp.name} ({comp.path.name}): exporting a "
+                          f"system with FMUs is implemented for fmi_version=2 only")
     ident = model_identifier(model.name)
     generated = model.sources()
     token = _guid(model, generated, fmi_version)
@@ -80,6 +84,10 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
         for name in HEADERS[fmi_version]:
             shutil.copy(build.INCLUDE_DIR / f"fmi{fmi_version}" / name, src / name)
         c_files = ["sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{fmi_version}_cs.c"]
+        if model.nested:  # the nested FMUs, extracted, under resources/<instance>/
+            shutil.copy(build.RUNTIME_DIR / nesting.NEST_SOURCE, src / nesting.NEST_SOURCE)
+            c_files.append(nesting.NEST_SOURCE)
+            nesting.extract(model, root / "resources")
         xml = model_description(model, fmi_version, ident, token, c_files, start_time,
                                 stop_time, description)
         (root / "modelDescription.xml").write_bytes(xml)
@@ -103,7 +111,7 @@ def _guid(model: FusedModel, generated: dict, fmi_version: int) -> str:
     h = hashlib.sha256(f"fmi{fmi_version}".encode())
     for name in sorted(generated):
         h.update(generated[name].encode())
-    for name in RUNTIME_FILES[fmi_version]:
+    for name in RUNTIME_FILES[fmi_version] + ((nesting.NEST_SOURCE,) if model.nested else ()):
         h.update((build.RUNTIME_DIR / name).read_bytes())
     for v in model.variables:
         h.update(repr((v.name, v.causality, v.unit, v.description, v.start)).encode())
@@ -151,13 +159,15 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
             files = ET.SubElement(me, "SourceFiles")
             for f in c_files:
                 ET.SubElement(files, "File", name=f)
+        # a model nesting FMUs keeps no snapshots of them and has no Jacobians through them
+        able = "false" if getattr(model, "nested", None) else "true"
         cs = ET.SubElement(root, "CoSimulation", {
             "modelIdentifier": ident, "needsExecutionTool": "false",
             "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
             "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false",
-            "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": "true",
-            "canSerializeFMUstate": "true", "providesDirectionalDerivative": "true"})
+            "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": able,
+            "canSerializeFMUstate": able, "providesDirectionalDerivative": able})
         files = ET.SubElement(cs, "SourceFiles")
         for f in c_files:
             ET.SubElement(files, "File", name=f)

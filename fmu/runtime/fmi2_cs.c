@@ -57,6 +57,22 @@ static void logf_(Instance *c, fmi2Status status, const char *category, const ch
     c->cb.logger(c->cb.componentEnvironment, c->name, status, category, "%s", text);
 }
 
+#if SK_NFMU > 0
+/* messages of nested FMUs (sk_nest.c) go to the host's logger under our instance name */
+static void nested_log(void *env, int status, const char *category, const char *text)
+{
+    logf_((Instance *)env, (fmi2Status)status, category, "%s", text);
+}
+
+/* a model nesting FMUs has canGetAndSetFMUstate = false */
+#define NO_FMU_STATE(c, fn) do { \
+        logf_(c, fmi2Error, "logStatusError", "%s: not supported: %s nests external FMUs " \
+              "(canGetAndSetFMUstate = false)", fn, SK_MODEL_NAME); \
+        return fmi2Error; } while (0)
+#else
+#define NO_FMU_STATE(c, fn) do { (void)c; } while (0)
+#endif
+
 /* the instance if the call is allowed in its state, else NULL (with the reason logged) */
 static Instance *allowed(fmi2Component comp, const char *fn, int states)
 {
@@ -77,7 +93,7 @@ static fmi2Status from_runtime(Instance *c, int status, const char *fn)
     if (status == SK_OK)
         return fmi2OK;
     logf_(c, fmi2Error, "logStatusError", "%s: %s", fn, c->m.msg);
-    if (status == SK_NONFINITE) {
+    if (status == SK_NONFINITE || status == SK_NESTED) {
         c->state = S_ERROR;
         c->m.dirty = 0; /* reads now return the values as they were at the failure */
     }
@@ -103,7 +119,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn)
 {
     Instance *c;
-    (void)fmuResourceLocation; (void)visible;
+    (void)visible;
     if (!functions || !functions->allocateMemory || !functions->freeMemory)
         return NULL;
     c = (Instance *)functions->allocateMemory(1, sizeof(Instance));
@@ -127,6 +143,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     sk_init(&c->m, 0.0);
+#if SK_NFMU > 0
+    if (sk_nest_open(&c->m, fmuResourceLocation, nested_log, c, c->logging) != SK_OK) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2Instantiate: %s", c->m.msg);
+        functions->freeMemory(c);
+        return NULL;
+    }
+#else
+    (void)fmuResourceLocation;
+#endif
     c->state = S_INSTANTIATED;
     return c;
 }
@@ -134,6 +159,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 void fmi2FreeInstance(fmi2Component comp)
 {
     Instance *c = (Instance *)comp;
+#if SK_NFMU > 0
+    if (c)
+        sk_nest_close(&c->m);
+#endif
     if (c)
         c->cb.freeMemory(c);
 }
@@ -160,6 +189,13 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component comp)
 {
     Instance *c = allowed(comp, "fmi2EnterInitializationMode", S_INSTANTIATED);
     if (!c) return fmi2Error;
+#if SK_NFMU > 0
+    { /* the nested FMUs: start values, setupExperiment, initialization mode */
+        int status = sk_nest_begin(&c->m, c->m.time);
+        if (status != SK_OK)
+            return from_runtime(c, status, "fmi2EnterInitializationMode");
+    }
+#endif
     c->state = S_INIT;
     c->m.dirty = 1;
     return fmi2OK;
@@ -183,6 +219,9 @@ fmi2Status fmi2Terminate(fmi2Component comp)
 {
     Instance *c = allowed(comp, "fmi2Terminate", S_RUNNING | S_ERROR);
     if (!c) return fmi2Error;
+#if SK_NFMU > 0
+    sk_nest_terminate(&c->m);
+#endif
     c->state = S_TERMINATED;
     return fmi2OK;
 }
@@ -191,7 +230,19 @@ fmi2Status fmi2Reset(fmi2Component comp)
 {
     Instance *c = allowed(comp, "fmi2Reset", S_ANY_BUT_FATAL);
     if (!c) return fmi2Error;
+#if SK_NFMU > 0
+    { /* keep the nested instances; reset them */
+        void *nest = c->m.nest;
+        int status;
+        sk_init(&c->m, 0.0);
+        c->m.nest = nest;
+        status = sk_nest_reset(&c->m);
+        if (status != SK_OK)
+            return from_runtime(c, status, "fmi2Reset");
+    }
+#else
     sk_init(&c->m, 0.0);
+#endif
     c->start_time = 0.0;
     c->state = S_INSTANTIATED;
     return fmi2OK;
@@ -257,6 +308,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
     Instance *c = allowed(comp, "fmi2GetFMUstate", S_ANY_BUT_FATAL);
     Snapshot *s;
     if (!c) return fmi2Error;
+    NO_FMU_STATE(c, "fmi2GetFMUstate");
     if (!FMUstate) {
         logf_(c, fmi2Error, "logStatusError", "fmi2GetFMUstate: null pointer");
         return fmi2Error;
@@ -280,6 +332,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
     Instance *c = allowed(comp, "fmi2SetFMUstate", S_ANY_BUT_FATAL);
     Snapshot *s = (Snapshot *)FMUstate;
     if (!c) return fmi2Error;
+    NO_FMU_STATE(c, "fmi2SetFMUstate");
     if (!s || s->m.magic != SK_MAGIC) {
         logf_(c, fmi2Error, "logStatusError", "fmi2SetFMUstate: not a state of this FMU");
         return fmi2Error;
@@ -305,6 +358,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate,
     Instance *c = allowed(comp, "fmi2SerializedFMUstateSize", S_ANY_BUT_FATAL);
     (void)FMUstate;
     if (!c) return fmi2Error;
+    NO_FMU_STATE(c, "fmi2SerializedFMUstateSize");
     *size = sk_serialized_size();
     return fmi2OK;
 }
@@ -315,6 +369,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
     Instance *c = allowed(comp, "fmi2SerializeFMUstate", S_ANY_BUT_FATAL);
     Snapshot *s = (Snapshot *)FMUstate;
     if (!c) return fmi2Error;
+    NO_FMU_STATE(c, "fmi2SerializeFMUstate");
     if (!s || s->m.magic != SK_MAGIC || size < sk_serialized_size()) {
         logf_(c, fmi2Error, "logStatusError", "fmi2SerializeFMUstate: bad state or buffer of "
               "%lu bytes (need %lu)", (unsigned long)size, (unsigned long)sk_serialized_size());
@@ -330,6 +385,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
     Instance *c = allowed(comp, "fmi2DeSerializeFMUstate", S_ANY_BUT_FATAL);
     Snapshot tmp, *s;
     if (!c) return fmi2Error;
+    NO_FMU_STATE(c, "fmi2DeSerializeFMUstate");
     tmp.m = c->m;
     if (!serializedState || !FMUstate ||
         sk_deserialize(&tmp.m, &tmp.state, serializedState, size) != SK_OK) {

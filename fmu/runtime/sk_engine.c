@@ -21,7 +21,44 @@ SK_ENGINE_API SkModel *sk_engine_new(void)
 
 SK_ENGINE_API void sk_engine_free(SkModel *m)
 {
+#if SK_NFMU > 0
+    if (m)
+        sk_nest_close(m);
+#endif
     free(m);
+}
+
+/* Nested FMUs (sk_nest.c): load them from `folder` (one sub-folder per instance). Their
+   messages are kept for sk_engine_nest_log. Without nested FMUs: nothing to do. */
+SK_ENGINE_API int sk_engine_nest_open(SkModel *m, const char *folder, int logging_on)
+{
+#if SK_NFMU > 0
+    return sk_nest_open(m, folder, NULL, NULL, logging_on);
+#else
+    (void)m; (void)folder; (void)logging_on;
+    return SK_OK;
+#endif
+}
+
+SK_ENGINE_API const char *sk_engine_nest_log(SkModel *m, int *warnings)
+{
+#if SK_NFMU > 0
+    return sk_nest_log(m, warnings);
+#else
+    (void)m;
+    *warnings = 0;
+    return "";
+#endif
+}
+
+/* RK4 steps per macro step of native component `component` (0: the run's substeps) */
+SK_ENGINE_API void sk_engine_nest_substeps(SkModel *m, int component, int n)
+{
+#if SK_NFMU > 0
+    sk_nest_set_substeps(m, component, n);
+#else
+    (void)m; (void)component; (void)n;
+#endif
 }
 
 SK_ENGINE_API int sk_engine_sizes(int *out)
@@ -79,6 +116,11 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, long long start_tick, long long stop
     m->msg[0] = '\0';
     m->fail_kind = 0;
     sk_start(m->P, m->X, m->U);
+#if SK_NFMU > 0
+    status = sk_nest_begin(m, t); /* start values, setupExperiment, initialization mode */
+    if (status != SK_OK)
+        return status;
+#endif
     status = sk_refresh(m);
     if (status != SK_OK)
         return status;

@@ -123,7 +123,8 @@ static int check(SkModel *m, Nested *f, const char *call, fmi2Status status, dou
     snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): %s returned %s at t = %.9g s%s%s",
              info->instance, info->file, call, status_text((int)status), t,
              f->last[0] ? "; its log: " : "", f->last);
-    m->fail_kind = 0;
+    m->fail_kind = SK_FAIL_NESTED;
+    m->fail_index = f->index;
     m->fail_time = t;
     return SK_NESTED;
 }
@@ -309,6 +310,9 @@ static int usable(SkModel *m, Nested *f, const char *call, double t)
     if (f->phase >= 3) {
         snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): %s at t = %.9g s not possible: "
                  "it failed earlier", info->instance, info->file, call, t);
+        m->fail_kind = SK_FAIL_NESTED;
+        m->fail_index = f->index;
+        m->fail_time = t;
         return SK_NESTED;
     }
     return SK_OK;
@@ -419,6 +423,8 @@ int sk_nest_write(SkModel *m, int k, double t)
         if (!isfinite(x)) {
             snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): input %s is %g at t = %.9g s",
                      info->instance, info->file, v->name, x, t);
+            m->fail_kind = SK_FAIL_NESTED;
+            m->fail_index = k;
             m->fail_time = t;
             return SK_NESTED;
         }

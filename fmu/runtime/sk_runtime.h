@@ -24,6 +24,7 @@
 /* which value failed: an output (index into Y) or a state (index into X) */
 #define SK_FAIL_OUTPUT 1
 #define SK_FAIL_STATE 2
+#define SK_FAIL_NESTED 3   /* a nested FMU (index into sk_nest_info) */
 
 /* codes of the generated variable table */
 #define SK_ARRAY_T 0

@@ -1,0 +1,258 @@
+"""External FMUs nested in a fused model: the C that drives them next to the native blocks.
+
+A :class:`cosim.System` may hold :class:`fmu.importer.FMUComponent` s (FMI 2.0 co-simulation)
+next to native blocks. :class:`fmu.codegen.FusedModel` then lays each FMU out like a block
+without states (its inputs in ``U``, its outputs in ``Y``, through :class:`NestedFMU`), and
+instead of the monolithic RK4 the generated code (:func:`mixed_source`) follows
+:class:`cosim.engines.CosimEngine` in Gauss-Seidel order:
+
+* outputs (``sk_mixed_outputs``): the schedule's groups in level order; before each group the
+  component's inputs are pulled (``y * factor * gain + offset``); a native group calls its
+  generated output function, an FMU group writes the FMU's inputs and reads the group's
+  outputs;
+* a macro step (``sk_mixed_step``): every component in the schedule's step order pulls its
+  inputs, then a native block integrates its own states with RK4 over the macro step with its
+  inputs held (``substeps`` equal steps, as ``BlockComponent.do_step``) and an FMU gets its
+  inputs and one ``fmi2DoStep`` (``fmi2ExitInitializationMode`` before the first); then all
+  its outputs are evaluated at ``t + h`` for the components after it.
+
+The runtime part (dlopen, instantiation, logging, status handling) is ``runtime/sk_nest.c``,
+the same file in the exported FMU and in the compiled engine.
+"""
+from __future__ import annotations
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+from blocks.ports import BOOLEAN, INTEGER
+
+from . import build
+
+NEST_SOURCE = "sk_nest.c"
+_TYPE = {INTEGER: "SK_NEST_INTEGER", BOOLEAN: "SK_NEST_BOOLEAN"}
+
+
+def is_fmu(component) -> bool:
+    from .importer import FMUComponent
+    return isinstance(component, FMUComponent)
+
+
+def check_nestable(system_name: str, comp) -> None:
+    """ExportError unless ``comp`` is an FMU the C runtime can nest (FMI 2.0 co-simulation)."""
+    from .codegen import ExportError
+    if comp.fmi_version != 2:
+        raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): it is "
+                          f"FMI {comp.fmi_version}.0; nesting supports FMI 2.0 co-simulation "
+                          f"FMUs only (use engine='cosim')")
+    if comp.kind != "cs":
+        raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): it is "
+                          f"loaded for model exchange; nesting supports FMI 2.0 co-simulation "
+                          f"FMUs only (load it with kind='cs', or use engine='cosim')")
+
+
+class _Equations:
+    """What FusedModel reads of ``block.equations``, for an FMU: ports, no states or
+    parameters, and outputs as sums of the input symbols they depend on directly (the FMU's
+    declared feedthrough), so that output dependencies follow the connections as for blocks."""
+
+    def __init__(self, comp):
+        self.inputs = list(comp.inputs.values())
+        self.outputs = list(comp.outputs.values())
+        self.parameters, self.states = [], []
+        self.state_symbols, self.parameter_symbols = [], []
+        self.input_symbols = [sp.Symbol(f"{comp.name}_u{i}") for i in range(len(comp.u))]
+        self.derivative_exprs = []
+        self.output_exprs = []
+        for port in self.outputs:
+            deps = [i for p in sorted(comp.feedthrough.get(port.name, ()))
+                    for i in range(comp.input_slices[p].start, comp.input_slices[p].stop)]
+            expr = sp.Add(*[self.input_symbols[i] for i in deps]) if deps else sp.Integer(0)
+            self.output_exprs += [expr] * port.shape
+
+
+class NestedFMU:
+    """An FMU component in a FusedModel's layout: the attributes the model reads of a Block."""
+
+    def __init__(self, comp):
+        self.component = comp
+        self.name = comp.name
+        self.equations = _Equations(comp)
+        self.input_slices, self.output_slices = comp.input_slices, comp.output_slices
+        self.n_inputs, self.n_outputs, self.n_states = len(comp.u), len(comp.y), 0
+        self.parameter_vector = np.zeros(0)
+
+    def __repr__(self):
+        return f"NestedFMU({self.name!r}, {self.component.path.name})"
+
+
+def _c(value) -> str:
+    from .codegen import _c_float
+    return _c_float(value)
+
+
+def _s(text) -> str:
+    from .codegen import _c_string
+    return _c_string(str(text))
+
+
+def nested_names(model) -> list[str]:
+    return [c for c, lay in model.layouts.items() if isinstance(lay.block, NestedFMU)]
+
+
+def header_lines(model) -> list[str]:
+    return [f"#define SK_NFMU {len(model.nested)}", f"#define SK_NCOMP {len(model.layouts)}"]
+
+
+def _library(comp) -> str:
+    ident = comp.model_description.coSimulation.modelIdentifier
+    return f"binaries/{build.fmi_platform(2)}/{ident}{build.shared_library_suffix()}"
+
+
+def _tables(model) -> list[str]:
+    L = ["/* ---- nested FMUs: variables and start values ---- */"]
+    infos = []
+    for k, cname in enumerate(model.nested):
+        lay = model.layouts[cname]
+        comp = lay.block.component
+
+        def var(s, base):
+            kind = _TYPE.get(s.kind, "SK_NEST_REAL")
+            return (f"    {{{s.vr}u, {kind}, {base + s.index}, {_c(s.unit.scale)}, "
+                    f"{_c(s.unit.offset)}, {_s(s.variable.name)}}}")
+
+        ins = [var(s, lay.u_off) for s in comp._in_signals]
+        outs = [var(s, lay.y_off) for s in comp._out_signals]
+        starts = []
+        for vname, value in comp._start_values.items():
+            v = comp.variables[vname]
+            kind = {"Integer": "SK_NEST_INTEGER", "Enumeration": "SK_NEST_INTEGER",
+                    "Boolean": "SK_NEST_BOOLEAN"}.get(v.type, "SK_NEST_REAL")
+            starts.append(f"    {{{v.valueReference}u, {kind}, {_c(value)}, {_s(vname)}}}")
+        for name, rows, ctype in ((f"nest{k}_in", ins, "SkNestVar"),
+                                  (f"nest{k}_out", outs, "SkNestVar"),
+                                  (f"nest{k}_start", starts, "SkNestStart")):
+            if rows:
+                L.append(f"static const {ctype} {name}[{len(rows)}] = {{\n" + ",\n".join(rows)
+                         + "\n};")
+        md = comp.model_description
+        infos.append("    {" + ", ".join([
+            _s(cname), _s(comp.path.name), _s(md.coSimulation.modelIdentifier), _s(md.guid),
+            _s(_library(comp)), str(len(ins)), str(len(outs)), str(len(starts)),
+            f"nest{k}_in" if ins else "NULL", f"nest{k}_out" if outs else "NULL",
+            f"nest{k}_start" if starts else "NULL"]) + "}")
+    L.append(f"const SkNestInfo sk_nest_info[SK_NFMU] = {{\n" + ",\n".join(infos) + "\n};")
+    return L
+
+
+def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
+    """C of the held-input co-simulation of ``model`` (a FusedModel nesting FMUs)."""
+    nest_index = {c: k for k, c in enumerate(model.nested)}
+    groups_of: dict[str, list] = {c: [] for c in model.layouts}
+    for g in model.schedule.groups:
+        groups_of[g.component].append(g)
+    L = ["/* ---- held-input co-simulation of native blocks and nested FMUs (fmu.nesting) ---- */",
+         "#include <stdio.h>"]
+    L += _tables(model)
+    L += ["", "void sk_start(const double *P, double *X, double *U)", "{"]
+    for cname, lay in model.layouts.items():
+        index = {p.name: k for k, p in enumerate(lay.block.equations.parameters)}
+        k = lay.x_off
+        for s in lay.block.equations.states:
+            for e in s.elements:
+                pname = e.replace("[", "_").replace("]", "") + "_start"
+                L.append(f"    X[{k}] = P[{lay.p_off + index[pname]}];")
+                k += 1
+    for j, pj in sorted(model.fixed_p.items()):
+        L.append(f"    U[{j}] = P[{pj}];")
+    L += ["    (void)P; (void)X; (void)U;", "}", ""]
+
+    def out_rows(cname, outputs):
+        comp = model.layouts[cname].block.component
+        ports = set(outputs)
+        return [i for i, s in enumerate(comp._out_signals) if s.port in ports]
+
+    def evaluate(cname, outputs, t, L):
+        """All outputs (outputs=None) or the group's outputs of ``cname`` at time ``t``."""
+        lay = model.layouts[cname]
+        if cname not in nest_index:  # native: every output group of the block
+            for g in groups_of[cname]:
+                L.append(f"    {group_fn[id(g)]}({t}, {model._args(lay)});")
+            return
+        k = nest_index[cname]
+        L.append(f"    if ((s = sk_nest_write(m, {k}, {t})) != SK_OK) return s;")
+        rows = out_rows(cname, outputs) if outputs is not None else None
+        if rows is None or len(rows) == len(lay.block.component._out_signals):
+            L.append(f"    if ((s = sk_nest_read(m, {k}, {t}, NULL, 0)) != SK_OK) return s;")
+        elif rows:
+            L.append(f"    {{ static const int rows[{len(rows)}] = {{{', '.join(map(str, rows))}}};")
+            L.append(f"      if ((s = sk_nest_read(m, {k}, {t}, rows, {len(rows)})) != SK_OK) "
+                     f"return s; }}")
+
+    L += ["int sk_mixed_outputs(SkModel *m, double t)", "{",
+          "    double *X = m->X, *U = m->U, *Y = m->Y;", "    const double *P = m->P;",
+          "    int s = SK_OK;"]
+    for g in model.schedule.groups:
+        L.append(f"    /* {g.component}: {', '.join(g.outputs)} */")
+        L += model._pull(g.component)
+        if g.component in nest_index:
+            evaluate(g.component, g.outputs, "t", L)
+        else:
+            L.append(f"    {group_fn[id(g)]}(t, {model._args(model.layouts[g.component])});")
+    L += ["    (void)X; (void)U; (void)Y; (void)P;", "    return s;", "}", ""]
+
+    L += ["int sk_mixed_step(SkModel *m, double t, double h, int n)", "{",
+          "    double *X = m->X, *U = m->U, *Y = m->Y;", "    const double *P = m->P;",
+          "    int s = SK_OK, i;"]
+    for cname in model.schedule.step_order:
+        lay = model.layouts[cname]
+        L.append(f"    /* {cname} */")
+        L += model._pull(cname)
+        if cname in nest_index:
+            L.append(f"    if ((s = sk_nest_step(m, {nest_index[cname]}, t, h)) != SK_OK) return s;")
+        elif lay.block.n_states:
+            ci = comp_index[cname]
+            nx = lay.block.n_states
+            L.append(f"    sk_rk4_held(c{ci}_deriv, t, h, sk_nest_substeps(m, {ci}, n), "
+                     f"X + {lay.x_off}, {nx}, U + {lay.u_off}, P + {lay.p_off}, m);")
+            L.append(f"    for (i = {lay.x_off}; i < {lay.x_off + nx}; i++)")
+            L.append("        if (!isfinite(X[i])) {")
+            L.append("            m->fail_kind = SK_FAIL_STATE; m->fail_index = i;")
+            L.append("            m->fail_time = t + h; m->fail_value = X[i];")
+            L.append('            snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s", '
+                     'sk_var_name[sk_x_vr[i]], X[i], t + h);')
+            L.append("            return SK_NONFINITE; }")
+        evaluate(cname, None, "t + h", L)
+    L += ["    (void)X; (void)U; (void)Y; (void)P; (void)i; (void)n;", "    return s;", "}", ""]
+    return "\n".join(L)
+
+
+def extract(model, root: Path) -> None:
+    """Unzip every nested FMU of ``model`` into ``root/<instance>/`` (with an empty
+    resources/ folder if the FMU has none), where sk_nest.c looks for it."""
+    for cname in model.nested:
+        comp = model.layouts[cname].block.component
+        target = Path(root) / cname
+        if target.exists():
+            shutil.rmtree(target)
+        target.mkdir(parents=True)
+        with zipfile.ZipFile(comp.path) as zf:
+            for info in zf.infolist():
+                dest = (target / info.filename).resolve()
+                if not str(dest).startswith(str(target.resolve())):
+                    from .codegen import ExportError
+                    raise ExportError(f"{comp.path}: archive member {info.filename!r} "
+                                      f"points outside the FMU")
+            zf.extractall(target)
+        (target / "resources").mkdir(exist_ok=True)
+        lib = target / _library(comp)
+        if not lib.exists():
+            from .codegen import ExportError
+            raise ExportError(f"cannot nest FMU {cname} ({comp.path.name}): it has no binary "
+                              f"{_library(comp)} for this platform")
+
+
+__all__ = ["NestedFMU", "is_fmu", "check_nestable", "mixed_source", "extract", "NEST_SOURCE"]
