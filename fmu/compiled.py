@@ -67,8 +67,8 @@ def build_library(model: FusedModel, compiler: str) -> ctypes.CDLL:
                 built = build.compile_shared(
                     [work / "sk_model.c", work / "sk_start_values.c",
                      *[build.RUNTIME_DIR / s for s in runtime]],
-                    work / lib_path.name, [work, build.RUNTIME_DIR, build.INCLUDE_DIR / "fmi2"],
-                    compiler)
+                    work / lib_path.name, [work, build.RUNTIME_DIR, build.INCLUDE_DIR / "fmi2",
+                                           build.INCLUDE_DIR / "fmi3"], compiler)
                 for name in sources:
                     os.replace(work / name, folder / name)
                 os.replace(built, lib_path)
@@ -111,7 +111,6 @@ def _declare(lib):
     lib.sk_engine_nest_open.restype = I
     lib.sk_engine_nest_log.argtypes = [P, ip]
     lib.sk_engine_nest_log.restype = ctypes.c_char_p
-    lib.sk_engine_nest_substeps.argtypes = [P, I, I]
 
 
 class CompiledEngine(Engine):
@@ -132,6 +131,7 @@ class CompiledEngine(Engine):
             self._nest_dir = tempfile.mkdtemp(prefix="sk_nested_")
             weakref.finalize(self, shutil.rmtree, self._nest_dir, True)
             nesting.extract(self.model, Path(self._nest_dir))
+            self.substeps = 1  # each native block takes its own substeps (in the generated C)
         compiler = compiler or build.find_compiler()
         if compiler is None:
             raise build.BuildError(f"{system.name}: no C compiler found for the compiled engine "
@@ -219,15 +219,12 @@ class CompiledEngine(Engine):
             self.lib.sk_engine_free(handle)
 
     def _open_nested(self, handle):
-        """Load and instantiate the nested FMUs; native blocks keep their own substeps."""
+        """Load and instantiate the nested FMUs (the instances live as long as the handle)."""
         logging_on = any(getattr(self.components[c], "logging_on", False)
                          for c in self.model.nested)
         if self.lib.sk_engine_nest_open(handle, os.fsencode(self._nest_dir), int(logging_on)):
             message = self.lib.sk_engine_message(handle).decode(errors="replace")
             raise SimulationError(f"{self.system.name} (compiled): {message}")
-        for ci, (cname, comp) in enumerate(self.components.items()):
-            if cname not in self.model.nested:
-                self.lib.sk_engine_nest_substeps(handle, ci, int(comp.substeps))
 
     def _report_nested(self, handle):
         warnings = ctypes.c_int(0)

@@ -62,10 +62,6 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
     if not stop_time > start_time:
         raise ExportError(f"stop time {stop_time} s must be after start time {start_time} s")
     model = FusedModel(target, exposed_inputs, exposed_outputs, step, model_exchange)
-    if model.nested and fmi_version != 2:
-        comp = model.layouts[model.nested[0]].block.component
-        raise ExportError(f"{model.name}: nests FMU {comp.name} ({comp.path.name}): exporting a "
-                          f"system with FMUs is implemented for fmi_version=2 only")
     ident = model_identifier(model.name)
     generated = model.sources()
     token = _guid(model, generated, fmi_version)
@@ -86,6 +82,10 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
         c_files = ["sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{fmi_version}_cs.c"]
         if model.nested:  # the nested FMUs, extracted, under resources/<instance>/
             shutil.copy(build.RUNTIME_DIR / nesting.NEST_SOURCE, src / nesting.NEST_SOURCE)
+            for version in (2, 3):  # sk_nest.c calls nested FMUs through both APIs' types
+                for name in HEADERS[version]:
+                    if not (src / name).exists():
+                        shutil.copy(build.INCLUDE_DIR / f"fmi{version}" / name, src / name)
             c_files.append(nesting.NEST_SOURCE)
             nesting.extract(model, root / "resources")
         xml = model_description(model, fmi_version, ident, token, c_files, start_time,
@@ -178,10 +178,11 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
                 "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
                 "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
                 "needsCompletedIntegratorStep": "false"})
+        able = "false" if getattr(model, "nested", None) else "true"  # as for FMI 2.0
         ET.SubElement(root, "CoSimulation", {
             "modelIdentifier": ident, "needsExecutionTool": "false",
-            "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
-            "canSerializeFMUState": "true", "providesDirectionalDerivatives": "true",
+            "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": able,
+            "canSerializeFMUState": able, "providesDirectionalDerivatives": able,
             "canHandleVariableCommunicationStepSize": "true", "hasEventMode": "false",
             "providesIntermediateUpdate": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
             "fixedInternalStepSize": _num(model.step)})

@@ -1,7 +1,7 @@
 """External FMUs nested in a fused model: the C that drives them next to the native blocks.
 
-A :class:`cosim.System` may hold :class:`fmu.importer.FMUComponent` s (FMI 2.0 co-simulation)
-next to native blocks. :class:`fmu.codegen.FusedModel` then lays each FMU out like a block
+A :class:`cosim.System` may hold :class:`fmu.importer.FMUComponent` s (FMI 2.0 or 3.0
+co-simulation) next to native blocks. :class:`fmu.codegen.FusedModel` then lays each FMU out like a block
 without states (its inputs in ``U``, its outputs in ``Y``, through :class:`NestedFMU`), and
 instead of the monolithic RK4 the generated code (:func:`mixed_source`) follows
 :class:`cosim.engines.CosimEngine` in Gauss-Seidel order:
@@ -13,8 +13,9 @@ instead of the monolithic RK4 the generated code (:func:`mixed_source`) follows
 * a macro step (``sk_mixed_step``): every component in the schedule's step order pulls its
   inputs, then a native block integrates its own states with RK4 over the macro step with its
   inputs held (``substeps`` equal steps, as ``BlockComponent.do_step``) and an FMU gets its
-  inputs and one ``fmi2DoStep`` (``fmi2ExitInitializationMode`` before the first); then all
-  its outputs are evaluated at ``t + h`` for the components after it.
+  inputs and one ``fmi2DoStep``/``fmi3DoStep`` (exit of initialization mode before the
+  first); then, if a component stepped after it reads them, all its outputs are evaluated
+  at ``t + h``. After the step all outputs are evaluated at ``t + h`` in schedule order.
 
 The runtime part (dlopen, instantiation, logging, status handling) is ``runtime/sk_nest.c``,
 the same file in the exported FMU and in the compiled engine.
@@ -28,12 +29,21 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from blocks.ports import BOOLEAN, INTEGER
-
 from . import build
 
 NEST_SOURCE = "sk_nest.c"
-_TYPE = {INTEGER: "SK_NEST_INTEGER", BOOLEAN: "SK_NEST_BOOLEAN"}
+#: FMI variable type -> the runtime's type code (FMI 2.0 Integer and FMI 3.0 Int32 share one)
+_TYPE = {"Real": "SK_NEST_REAL", "Integer": "SK_NEST_INTEGER", "Boolean": "SK_NEST_BOOLEAN",
+         "Float64": "SK_NEST_REAL", "Float32": "SK_NEST_FLOAT32", "Int32": "SK_NEST_INTEGER",
+         "Int8": "SK_NEST_INT8", "UInt8": "SK_NEST_UINT8", "Int16": "SK_NEST_INT16",
+         "UInt16": "SK_NEST_UINT16", "UInt32": "SK_NEST_UINT32", "Int64": "SK_NEST_INT64",
+         "UInt64": "SK_NEST_UINT64"}
+
+
+def _type_code(comp, fmi_type: str) -> str:
+    if fmi_type == "Enumeration":  # FMI 2.0: Integer; FMI 3.0: Int64
+        return "SK_NEST_INTEGER" if comp.fmi_version == 2 else "SK_NEST_INT64"
+    return _TYPE[fmi_type]
 
 
 def is_fmu(component) -> bool:
@@ -42,16 +52,20 @@ def is_fmu(component) -> bool:
 
 
 def check_nestable(system_name: str, comp) -> None:
-    """ExportError unless ``comp`` is an FMU the C runtime can nest (FMI 2.0 co-simulation)."""
+    """ExportError unless ``comp`` is an FMU the C runtime can nest (FMI 2.0 or 3.0
+    co-simulation, variables of the supported types)."""
     from .codegen import ExportError
-    if comp.fmi_version != 2:
-        raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): it is "
-                          f"FMI {comp.fmi_version}.0; nesting supports FMI 2.0 co-simulation "
-                          f"FMUs only (use engine='cosim')")
+    if comp.fmi_version not in (2, 3):
+        raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): "
+                          f"FMI {comp.fmi_version} is not supported")
     if comp.kind != "cs":
         raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): it is "
-                          f"loaded for model exchange; nesting supports FMI 2.0 co-simulation "
-                          f"FMUs only (load it with kind='cs', or use engine='cosim')")
+                          f"loaded for model exchange; nesting supports co-simulation FMUs "
+                          f"only (load it with kind='cs', or use engine='cosim')")
+    for s in comp._in_signals + comp._out_signals:
+        if s.fmi_type not in _TYPE and s.fmi_type != "Enumeration":
+            raise ExportError(f"{system_name}: cannot nest FMU {comp.name} ({comp.path.name}): "
+                              f"variable {s.variable.name!r} has type {s.fmi_type}")
 
 
 class _Equations:
@@ -104,12 +118,13 @@ def nested_names(model) -> list[str]:
 
 
 def header_lines(model) -> list[str]:
-    return [f"#define SK_NFMU {len(model.nested)}", f"#define SK_NCOMP {len(model.layouts)}"]
+    return [f"#define SK_NFMU {len(model.nested)}"]
 
 
 def _library(comp) -> str:
     ident = comp.model_description.coSimulation.modelIdentifier
-    return f"binaries/{build.fmi_platform(2)}/{ident}{build.shared_library_suffix()}"
+    return (f"binaries/{build.fmi_platform(comp.fmi_version)}/{ident}"
+            f"{build.shared_library_suffix()}")
 
 
 def _tables(model) -> list[str]:
@@ -120,7 +135,7 @@ def _tables(model) -> list[str]:
         comp = lay.block.component
 
         def var(s, base):
-            kind = _TYPE.get(s.kind, "SK_NEST_REAL")
+            kind = _type_code(comp, s.fmi_type)
             return (f"    {{{s.vr}u, {kind}, {base + s.index}, {_c(s.unit.scale)}, "
                     f"{_c(s.unit.offset)}, {_s(s.variable.name)}}}")
 
@@ -129,8 +144,7 @@ def _tables(model) -> list[str]:
         starts = []
         for vname, value in comp._start_values.items():
             v = comp.variables[vname]
-            kind = {"Integer": "SK_NEST_INTEGER", "Enumeration": "SK_NEST_INTEGER",
-                    "Boolean": "SK_NEST_BOOLEAN"}.get(v.type, "SK_NEST_REAL")
+            kind = _type_code(comp, v.type)
             starts.append(f"    {{{v.valueReference}u, {kind}, {_c(value)}, {_s(vname)}}}")
         for name, rows, ctype in ((f"nest{k}_in", ins, "SkNestVar"),
                                   (f"nest{k}_out", outs, "SkNestVar"),
@@ -140,11 +154,11 @@ def _tables(model) -> list[str]:
                          + "\n};")
         md = comp.model_description
         infos.append("    {" + ", ".join([
-            _s(cname), _s(comp.path.name), _s(md.coSimulation.modelIdentifier), _s(md.guid),
-            _s(_library(comp)), str(len(ins)), str(len(outs)), str(len(starts)),
+            str(comp.fmi_version), _s(cname), _s(comp.path.name),
+            _s(md.coSimulation.modelIdentifier), _s(md.guid), _s(_library(comp)), str(len(ins)), str(len(outs)), str(len(starts)),
             f"nest{k}_in" if ins else "NULL", f"nest{k}_out" if outs else "NULL",
             f"nest{k}_start" if starts else "NULL"]) + "}")
-    L.append(f"const SkNestInfo sk_nest_info[SK_NFMU] = {{\n" + ",\n".join(infos) + "\n};")
+    L.append("const SkNestInfo sk_nest_info[SK_NFMU] = {\n" + ",\n".join(infos) + "\n};")
     return L
 
 
@@ -204,6 +218,13 @@ def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
             L.append(f"    {group_fn[id(g)]}(t, {model._args(model.layouts[g.component])});")
     L += ["    (void)X; (void)U; (void)Y; (void)P;", "    return s;", "}", ""]
 
+    # as CosimEngine: a component's outputs are refreshed after its step only if a component
+    # stepped after it reads them (all outputs are evaluated at t + h afterwards anyway)
+    order = model.schedule.step_order
+    readers = {c: set() for c in order}
+    for con in model.system.connections:
+        readers[con.source_ref.component].add(con.target_ref.component)
+    read_later = {c: bool(readers[c] & set(order[k + 1:])) for k, c in enumerate(order)}
     L += ["int sk_mixed_step(SkModel *m, double t, double h, int n)", "{",
           "    double *X = m->X, *U = m->U, *Y = m->Y;", "    const double *P = m->P;",
           "    int s = SK_OK, i;"]
@@ -216,7 +237,8 @@ def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
         elif lay.block.n_states:
             ci = comp_index[cname]
             nx = lay.block.n_states
-            L.append(f"    sk_rk4_held(c{ci}_deriv, t, h, sk_nest_substeps(m, {ci}, n), "
+            sub = int(model.system.components[cname].substeps)
+            L.append(f"    sk_rk4_held(c{ci}_deriv, t, h, n * {sub}, "
                      f"X + {lay.x_off}, {nx}, U + {lay.u_off}, P + {lay.p_off}, m);")
             L.append(f"    for (i = {lay.x_off}; i < {lay.x_off + nx}; i++)")
             L.append("        if (!isfinite(X[i])) {")
@@ -225,7 +247,8 @@ def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
             L.append('            snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s", '
                      'sk_var_name[sk_x_vr[i]], X[i], t + h);')
             L.append("            return SK_NONFINITE; }")
-        evaluate(cname, None, "t + h", L)
+        if read_later[cname]:
+            evaluate(cname, None, "t + h", L)
     L += ["    (void)X; (void)U; (void)Y; (void)P; (void)i; (void)n;", "    return s;", "}", ""]
     return "\n".join(L)
 

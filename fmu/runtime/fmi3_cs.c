@@ -77,12 +77,28 @@ static fmi3Status from_runtime(Instance *c, int status, const char *fn)
     if (status == SK_OK)
         return fmi3OK;
     logf_(c, fmi3Error, "logStatusError", "%s: %s", fn, c->m.msg);
-    if (status == SK_NONFINITE) {
+    if (status == SK_NONFINITE || status == SK_NESTED) {
         c->state = S_ERROR;
         c->m.dirty = 0; /* reads now return the values as they were at the failure */
     }
     return fmi3Error;
 }
+
+#if SK_NFMU > 0
+/* messages of nested FMUs (sk_nest.c) go to the host's logMessage */
+static void nested_log(void *env, int status, const char *category, const char *text)
+{
+    logf_((Instance *)env, (fmi3Status)status, category, "%s", text);
+}
+
+/* a model nesting FMUs has canGetAndSetFMUState = false */
+#define NO_FMU_STATE(c, fn) do { \
+        logf_(c, fmi3Error, "logStatusError", "%s: not supported: %s nests external FMUs " \
+              "(canGetAndSetFMUState = false)", fn, SK_MODEL_NAME); \
+        return fmi3Error; } while (0)
+#else
+#define NO_FMU_STATE(c, fn) do { (void)c; } while (0)
+#endif
 
 static fmi3Status unsupported(fmi3Instance inst, const char *fn)
 {
@@ -158,7 +174,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate)
 {
-    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    Instance *c;
+    (void)visible; (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
     if (eventModeUsed) {
@@ -167,7 +184,17 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                        SK_MODEL_NAME " has no co-simulation event mode (hasEventMode = false)");
         return NULL;
     }
-    return create(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage);
+    c = create(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage);
+#if SK_NFMU > 0
+    if (c && sk_nest_open(&c->m, resourcePath, nested_log, c, c->logging) != SK_OK) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: %s", c->m.msg);
+        free(c);
+        return NULL;
+    }
+#else
+    (void)resourcePath;
+#endif
+    return c;
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
@@ -190,6 +217,10 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
 
 void fmi3FreeInstance(fmi3Instance instance)
 {
+#if SK_NFMU > 0
+    if (instance)
+        sk_nest_close(&((Instance *)instance)->m);
+#endif
     free(instance);
 }
 
@@ -207,6 +238,13 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     }
     c->m.time = startTime;
     c->m.dirty = 1;
+#if SK_NFMU > 0
+    { /* the nested FMUs: start values, setupExperiment, initialization mode */
+        int status = sk_nest_begin(&c->m, startTime);
+        if (status != SK_OK)
+            return from_runtime(c, status, "fmi3EnterInitializationMode");
+    }
+#endif
     c->state = S_INIT;
     return fmi3OK;
 }
@@ -237,6 +275,9 @@ fmi3Status fmi3Terminate(fmi3Instance instance)
 {
     Instance *c = allowed(instance, "fmi3Terminate", S_RUNNING | S_ERROR);
     if (!c) return fmi3Error;
+#if SK_NFMU > 0
+    sk_nest_terminate(&c->m);
+#endif
     c->state = S_TERMINATED;
     return fmi3OK;
 }
@@ -245,7 +286,19 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 {
     Instance *c = allowed(instance, "fmi3Reset", S_ANY);
     if (!c) return fmi3Error;
+#if SK_NFMU > 0
+    { /* keep the nested instances; reset them */
+        void *nest = c->m.nest;
+        int status;
+        sk_init(&c->m, 0.0);
+        c->m.nest = nest;
+        status = sk_nest_reset(&c->m);
+        if (status != SK_OK)
+            return from_runtime(c, status, "fmi3Reset");
+    }
+#else
     sk_init(&c->m, 0.0);
+#endif
     c->state = S_INSTANTIATED;
     return fmi3OK;
 }
@@ -387,6 +440,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
     Instance *c = allowed(instance, "fmi3GetFMUState", S_ANY);
     Snapshot *s;
     if (!c) return fmi3Error;
+    NO_FMU_STATE(c, "fmi3GetFMUState");
     if (!FMUState) {
         logf_(c, fmi3Error, "logStatusError", "fmi3GetFMUState: null pointer");
         return fmi3Error;
@@ -407,6 +461,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
     Instance *c = allowed(instance, "fmi3SetFMUState", S_ANY);
     Snapshot *s = (Snapshot *)FMUState;
     if (!c) return fmi3Error;
+    NO_FMU_STATE(c, "fmi3SetFMUState");
     if (!s || s->m.magic != SK_MAGIC) {
         logf_(c, fmi3Error, "logStatusError", "fmi3SetFMUState: not a state of this FMU");
         return fmi3Error;
@@ -432,6 +487,7 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
     Instance *c = allowed(instance, "fmi3SerializedFMUStateSize", S_ANY);
     (void)FMUState;
     if (!c) return fmi3Error;
+    NO_FMU_STATE(c, "fmi3SerializedFMUStateSize");
     *size = sk_serialized_size();
     return fmi3OK;
 }
@@ -442,6 +498,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
     Instance *c = allowed(instance, "fmi3SerializeFMUState", S_ANY);
     Snapshot *s = (Snapshot *)FMUState;
     if (!c) return fmi3Error;
+    NO_FMU_STATE(c, "fmi3SerializeFMUState");
     if (!s || s->m.magic != SK_MAGIC || size < sk_serialized_size()) {
         logf_(c, fmi3Error, "logStatusError", "fmi3SerializeFMUState: bad state or buffer of "
               "%lu bytes (need %lu)", (unsigned long)size, (unsigned long)sk_serialized_size());
@@ -457,6 +514,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     Instance *c = allowed(instance, "fmi3DeserializeFMUState", S_ANY);
     Snapshot tmp, *s;
     if (!c) return fmi3Error;
+    NO_FMU_STATE(c, "fmi3DeserializeFMUState");
     tmp.m = c->m;
     if (!serializedState || !FMUState ||
         sk_deserialize(&tmp.m, &tmp.state, (const char *)serializedState, size) != SK_OK) {

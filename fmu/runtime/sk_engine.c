@@ -51,15 +51,6 @@ SK_ENGINE_API const char *sk_engine_nest_log(SkModel *m, int *warnings)
 #endif
 }
 
-/* RK4 steps per macro step of native component `component` (0: the run's substeps) */
-SK_ENGINE_API void sk_engine_nest_substeps(SkModel *m, int component, int n)
-{
-#if SK_NFMU > 0
-    sk_nest_set_substeps(m, component, n);
-#else
-    (void)m; (void)component; (void)n;
-#endif
-}
 
 SK_ENGINE_API int sk_engine_sizes(int *out)
 {

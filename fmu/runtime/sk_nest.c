@@ -1,11 +1,12 @@
-/* skidsteer-cosim runtime: external FMI 2.0 co-simulation FMUs nested in a model.
+/* skidsteer-cosim runtime: external FMI 2.0 / 3.0 co-simulation FMUs nested in a model.
 
    Each nested FMU lives, extracted, in <resource root>/<instance>/ (modelDescription.xml,
    binaries/<platform>/<id>.so, resources/). Its binary is loaded with dlopen/dlsym, it is
    instantiated with a logger that forwards its messages to ours, and the generated
    sk_mixed_outputs / sk_mixed_step drive it as cosim.engines.CosimEngine drives an
    fmu.importer.FMUComponent: inputs written (ours -> FMU units) before every evaluation and
-   step, exitInitializationMode before the first step, one fmi2DoStep per macro step.
+   step, exitInitializationMode before the first step, one fmi2DoStep / fmi3DoStep per
+   macro step (an FMI 3.0 terminateSimulation or early return is an error).
    Status handling: Warning is logged and the run goes on; Discard, Error and Fatal make the
    calling function return SK_NESTED with m->msg naming the nested instance, the call and the
    time. The same file serves the exported FMU (fmi2_cs.c) and the compiled engine
@@ -19,6 +20,7 @@
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
+#include "fmi3FunctionTypes.h"
 #include "sk_runtime.h"
 
 #if SK_NFMU > 0
@@ -50,6 +52,26 @@ typedef struct {
     fmi2GetBooleanTYPE *get_boolean;
     fmi2SetBooleanTYPE *set_boolean;
     fmi2DoStepTYPE *do_step;
+    /* FMI 3.0 */
+    fmi3Instance c3;
+    fmi3InstantiateCoSimulationTYPE *instantiate3;
+    fmi3FreeInstanceTYPE *free_instance3;
+    fmi3EnterInitializationModeTYPE *enter_init3;
+    fmi3ExitInitializationModeTYPE *exit_init3;
+    fmi3TerminateTYPE *terminate3;
+    fmi3ResetTYPE *reset3;
+    fmi3GetFloat64TYPE *get_f64; fmi3SetFloat64TYPE *set_f64;
+    fmi3GetFloat32TYPE *get_f32; fmi3SetFloat32TYPE *set_f32;
+    fmi3GetInt8TYPE *get_i8; fmi3SetInt8TYPE *set_i8;
+    fmi3GetUInt8TYPE *get_u8; fmi3SetUInt8TYPE *set_u8;
+    fmi3GetInt16TYPE *get_i16; fmi3SetInt16TYPE *set_i16;
+    fmi3GetUInt16TYPE *get_u16; fmi3SetUInt16TYPE *set_u16;
+    fmi3GetInt32TYPE *get_i32; fmi3SetInt32TYPE *set_i32;
+    fmi3GetUInt32TYPE *get_u32; fmi3SetUInt32TYPE *set_u32;
+    fmi3GetInt64TYPE *get_i64; fmi3SetInt64TYPE *set_i64;
+    fmi3GetUInt64TYPE *get_u64; fmi3SetUInt64TYPE *set_u64;
+    fmi3GetBooleanTYPE *get_b3; fmi3SetBooleanTYPE *set_b3;
+    fmi3DoStepTYPE *do_step3;
 } Nested;
 
 struct SkNest {
@@ -61,7 +83,6 @@ struct SkNest {
     char ring[NEST_RING][320];
     char joined[NEST_RING * 322];
     char root[2048];             /* resource root folder (a path, not a URI) */
-    int substeps[SK_DIM(SK_NCOMP)];
     Nested f[SK_NFMU];
 };
 
@@ -102,26 +123,38 @@ static void nested_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi
     say(f->owner, (int)status, category ? category : "", line);
 }
 
+static void nested_logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
+                           fmi3String message)
+{
+    Nested *f = (Nested *)env;
+    char line[320];
+    if (!f || !f->owner)
+        return;
+    snprintf(f->last, sizeof f->last, "%s", message ? message : "");
+    snprintf(line, sizeof line, "nested %s: %s", sk_nest_info[f->index].instance, f->last);
+    say(f->owner, (int)status, category ? category : "", line);
+}
+
 static void *nest_calloc(size_t n, size_t size) { return calloc(n, size); }
 static void nest_free(void *p) { free(p); }
 
 /* the status of a call on nested FMU f: Warning logged, Discard/Error/Fatal -> SK_NESTED */
-static int check(SkModel *m, Nested *f, const char *call, fmi2Status status, double t)
+static int check(SkModel *m, Nested *f, const char *call, int status, double t)
 {
     const SkNestInfo *info = &sk_nest_info[f->index];
     char line[320];
-    if (status == fmi2OK)
+    if (status == 0) /* fmi2OK, fmi3OK */
         return SK_OK;
-    if (status == fmi2Warning) {
+    if (status == 1) { /* Warning */
         f->owner->warnings++;
         snprintf(line, sizeof line, "nested FMU %s (%s): %s returned Warning at t = %.9g s%s%s",
                  info->instance, info->file, call, t, f->last[0] ? ": " : "", f->last);
         say(f->owner, fmi2Warning, "logStatusWarning", line);
         return SK_OK;
     }
-    f->phase = status == fmi2Fatal ? 4 : 3;
+    f->phase = status == 4 ? 4 : 3; /* Fatal : Discard, Error */
     snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): %s returned %s at t = %.9g s%s%s",
-             info->instance, info->file, call, status_text((int)status), t,
+             info->instance, info->file, call, status_text(status), t,
              f->last[0] ? "; its log: " : "", f->last);
     m->fail_kind = SK_FAIL_NESTED;
     m->fail_index = f->index;
@@ -198,19 +231,10 @@ static void *symbol(SkModel *m, Nested *f, const char *name, int *missing)
 
 #define LOAD(field, name) memcpy(&f->field, (void *[]){symbol(m, f, name, &missing)}, sizeof(void *))
 
-static int open_one(SkModel *m, SkNest *n, int k)
+static int open_one2(SkModel *m, SkNest *n, Nested *f, const SkNestInfo *info)
 {
-    const SkNestInfo *info = &sk_nest_info[k];
-    Nested *f = &n->f[k];
-    char lib[2304], res[2400], uri[4096];
+    char res[2400], uri[4096];
     int missing = 0;
-    f->owner = n;
-    f->index = k;
-    snprintf(lib, sizeof lib, "%s/%s/%s", n->root, info->instance, info->library);
-    f->lib = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib)
-        return nest_error(m, "nested FMU %s (%s): cannot load %s: %s", info->instance,
-                          info->file, lib, dlerror());
     LOAD(instantiate, "fmi2Instantiate");
     LOAD(free_instance, "fmi2FreeInstance");
     LOAD(set_debug_logging, "fmi2SetDebugLogging");
@@ -237,11 +261,151 @@ static int open_one(SkModel *m, SkNest *n, int k)
     path_to_uri(res, uri, sizeof uri);
     f->c = f->instantiate(info->instance, fmi2CoSimulation, info->guid, uri, &f->cb, fmi2False,
                           n->logging_on ? fmi2True : fmi2False);
-    if (!f->c)
-        return nest_error(m, "nested FMU %s (%s): fmi2Instantiate failed%s%s", info->instance,
-                          info->file, f->last[0] ? ": " : "", f->last);
+    return f->c ? SK_OK : SK_ERROR;
+}
+
+static int open_one3(SkModel *m, SkNest *n, Nested *f, const SkNestInfo *info)
+{
+    char res[2400];
+    int missing = 0;
+    LOAD(instantiate3, "fmi3InstantiateCoSimulation");
+    LOAD(free_instance3, "fmi3FreeInstance");
+    LOAD(enter_init3, "fmi3EnterInitializationMode");
+    LOAD(exit_init3, "fmi3ExitInitializationMode");
+    LOAD(terminate3, "fmi3Terminate");
+    LOAD(reset3, "fmi3Reset");
+    LOAD(get_f64, "fmi3GetFloat64"); LOAD(set_f64, "fmi3SetFloat64");
+    LOAD(get_f32, "fmi3GetFloat32"); LOAD(set_f32, "fmi3SetFloat32");
+    LOAD(get_i8, "fmi3GetInt8"); LOAD(set_i8, "fmi3SetInt8");
+    LOAD(get_u8, "fmi3GetUInt8"); LOAD(set_u8, "fmi3SetUInt8");
+    LOAD(get_i16, "fmi3GetInt16"); LOAD(set_i16, "fmi3SetInt16");
+    LOAD(get_u16, "fmi3GetUInt16"); LOAD(set_u16, "fmi3SetUInt16");
+    LOAD(get_i32, "fmi3GetInt32"); LOAD(set_i32, "fmi3SetInt32");
+    LOAD(get_u32, "fmi3GetUInt32"); LOAD(set_u32, "fmi3SetUInt32");
+    LOAD(get_i64, "fmi3GetInt64"); LOAD(set_i64, "fmi3SetInt64");
+    LOAD(get_u64, "fmi3GetUInt64"); LOAD(set_u64, "fmi3SetUInt64");
+    LOAD(get_b3, "fmi3GetBoolean"); LOAD(set_b3, "fmi3SetBoolean");
+    LOAD(do_step3, "fmi3DoStep");
+    if (missing)
+        return SK_ERROR;
+    snprintf(res, sizeof res, "%s/%s/resources/", n->root, info->instance);
+    f->c3 = f->instantiate3(info->instance, info->guid, res, fmi3False,
+                            n->logging_on ? fmi3True : fmi3False, fmi3False, fmi3False, NULL, 0,
+                            f, nested_logger3, NULL);
+    return f->c3 ? SK_OK : SK_ERROR;
+}
+
+static int open_one(SkModel *m, SkNest *n, int k)
+{
+    const SkNestInfo *info = &sk_nest_info[k];
+    Nested *f = &n->f[k];
+    char lib[2304];
+    int status;
+    f->owner = n;
+    f->index = k;
+    snprintf(lib, sizeof lib, "%s/%s/%s", n->root, info->instance, info->library);
+    f->lib = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib)
+        return nest_error(m, "nested FMU %s (%s): cannot load %s: %s", info->instance,
+                          info->file, lib, dlerror());
+    status = info->fmi_version == 3 ? open_one3(m, n, f, info) : open_one2(m, n, f, info);
+    if (status != SK_OK && m->msg[0] == '\0')
+        nest_error(m, "nested FMU %s (%s): fmi%dInstantiate%s failed%s%s", info->instance,
+                   info->file, info->fmi_version, info->fmi_version == 3 ? "CoSimulation" : "",
+                   f->last[0] ? ": " : "", f->last);
     f->phase = 0;
-    return SK_OK;
+    return status;
+}
+
+/* ---- the calls, for either FMI version (statuses have the same codes) ---- */
+static int live(const Nested *f)
+{
+    return f->c != NULL || f->c3 != NULL;
+}
+
+static int call_reset(Nested *f)
+{
+    return f->c3 ? (int)f->reset3(f->c3) : (int)f->reset(f->c);
+}
+
+static int call_terminate(Nested *f)
+{
+    return f->c3 ? (int)f->terminate3(f->c3) : (int)f->terminate(f->c);
+}
+
+static void call_free(Nested *f)
+{
+    if (f->c3 && f->free_instance3)
+        f->free_instance3(f->c3);
+    else if (f->c && f->free_instance)
+        f->free_instance(f->c);
+    f->c = NULL;
+    f->c3 = NULL;
+}
+
+static const char *set_name(const Nested *f, int type)
+{
+    static const char *v3[] = {"fmi3SetFloat64", "fmi3SetInt32", "fmi3SetBoolean",
+                               "fmi3SetFloat32", "fmi3SetInt8", "fmi3SetUInt8", "fmi3SetInt16",
+                               "fmi3SetUInt16", "fmi3SetUInt32", "fmi3SetInt64", "fmi3SetUInt64"};
+    static const char *v2[] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean"};
+    return f->c3 ? v3[type] : v2[type];
+}
+
+static const char *get_name(const Nested *f, int type)
+{
+    static const char *v3[] = {"fmi3GetFloat64", "fmi3GetInt32", "fmi3GetBoolean",
+                               "fmi3GetFloat32", "fmi3GetInt8", "fmi3GetUInt8", "fmi3GetInt16",
+                               "fmi3GetUInt16", "fmi3GetUInt32", "fmi3GetInt64", "fmi3GetUInt64"};
+    static const char *v2[] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean"};
+    return f->c3 ? v3[type] : v2[type];
+}
+
+/* x in the FMU's units; integers rounded to nearest, Booleans nonzero */
+static int set_value(Nested *f, int type, unsigned vr, double x)
+{
+    double r = nearbyint(x);
+    if (!f->c3) {
+        if (type == SK_NEST_REAL) { fmi2Real v = x; return (int)f->set_real(f->c, &vr, 1, &v); }
+        if (type == SK_NEST_INTEGER) { fmi2Integer v = (fmi2Integer)r; return (int)f->set_integer(f->c, &vr, 1, &v); }
+        { fmi2Boolean v = x != 0.0 ? fmi2True : fmi2False; return (int)f->set_boolean(f->c, &vr, 1, &v); }
+    }
+    switch (type) {
+    case SK_NEST_REAL: { fmi3Float64 v = x; return (int)f->set_f64(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_FLOAT32: { fmi3Float32 v = (fmi3Float32)x; return (int)f->set_f32(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_INTEGER: { fmi3Int32 v = (fmi3Int32)r; return (int)f->set_i32(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_INT8: { fmi3Int8 v = (fmi3Int8)r; return (int)f->set_i8(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_UINT8: { fmi3UInt8 v = (fmi3UInt8)r; return (int)f->set_u8(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_INT16: { fmi3Int16 v = (fmi3Int16)r; return (int)f->set_i16(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_UINT16: { fmi3UInt16 v = (fmi3UInt16)r; return (int)f->set_u16(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_UINT32: { fmi3UInt32 v = (fmi3UInt32)r; return (int)f->set_u32(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_INT64: { fmi3Int64 v = (fmi3Int64)r; return (int)f->set_i64(f->c3, &vr, 1, &v, 1); }
+    case SK_NEST_UINT64: { fmi3UInt64 v = (fmi3UInt64)r; return (int)f->set_u64(f->c3, &vr, 1, &v, 1); }
+    default: { fmi3Boolean v = x != 0.0; return (int)f->set_b3(f->c3, &vr, 1, &v, 1); }
+    }
+}
+
+static int get_value(Nested *f, int type, unsigned vr, double *x)
+{
+    int st;
+    if (!f->c3) {
+        if (type == SK_NEST_REAL) { fmi2Real v = 0; st = (int)f->get_real(f->c, &vr, 1, &v); *x = v; return st; }
+        if (type == SK_NEST_INTEGER) { fmi2Integer v = 0; st = (int)f->get_integer(f->c, &vr, 1, &v); *x = (double)v; return st; }
+        { fmi2Boolean v = fmi2False; st = (int)f->get_boolean(f->c, &vr, 1, &v); *x = v ? 1.0 : 0.0; return st; }
+    }
+    switch (type) {
+    case SK_NEST_REAL: { fmi3Float64 v = 0; st = (int)f->get_f64(f->c3, &vr, 1, &v, 1); *x = v; return st; }
+    case SK_NEST_FLOAT32: { fmi3Float32 v = 0; st = (int)f->get_f32(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_INTEGER: { fmi3Int32 v = 0; st = (int)f->get_i32(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_INT8: { fmi3Int8 v = 0; st = (int)f->get_i8(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_UINT8: { fmi3UInt8 v = 0; st = (int)f->get_u8(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_INT16: { fmi3Int16 v = 0; st = (int)f->get_i16(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_UINT16: { fmi3UInt16 v = 0; st = (int)f->get_u16(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_UINT32: { fmi3UInt32 v = 0; st = (int)f->get_u32(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_INT64: { fmi3Int64 v = 0; st = (int)f->get_i64(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    case SK_NEST_UINT64: { fmi3UInt64 v = 0; st = (int)f->get_u64(f->c3, &vr, 1, &v, 1); *x = (double)v; return st; }
+    default: { fmi3Boolean v = 0; st = (int)f->get_b3(f->c3, &vr, 1, &v, 1); *x = v ? 1.0 : 0.0; return st; }
+    }
 }
 
 int sk_nest_open(SkModel *m, const char *resource_location, SkNestLogger logger, void *env,
@@ -251,6 +415,7 @@ int sk_nest_open(SkModel *m, const char *resource_location, SkNestLogger logger,
     int k, status;
     if (m->nest)
         sk_nest_close(m);
+    m->msg[0] = '\0';
     if (!resource_location || !resource_location[0])
         return nest_error(m, "%s nests %d FMU(s) but no resource location was given (the "
                           "nested FMUs are under resources/)", SK_MODEL_NAME, SK_NFMU);
@@ -283,12 +448,11 @@ void sk_nest_close(SkModel *m)
         return;
     for (k = 0; k < SK_NFMU; k++) {
         Nested *f = &n->f[k];
-        if (f->c && f->free_instance) {
+        if (live(f)) {
             if (f->phase == 1 || f->phase == 2)
-                f->terminate(f->c);
-            f->free_instance(f->c);
+                call_terminate(f);
+            call_free(f);
         }
-        f->c = NULL;
         if (f->lib)
             dlclose(f->lib);
         f->lib = NULL;
@@ -335,33 +499,31 @@ int sk_nest_begin(SkModel *m, double start_time)
         }
         f->last[0] = '\0';
         if (f->phase != 0) {
-            if ((status = check(m, f, "fmi2Reset", f->reset(f->c), start_time)) != SK_OK)
+            if ((status = check(m, f, f->c3 ? "fmi3Reset" : "fmi2Reset", call_reset(f),
+                                start_time)) != SK_OK)
                 return status;
             f->phase = 0;
         }
         for (i = 0; i < info->n_start; i++) {
             const SkNestStart *s = &info->start[i];
-            fmi2Status st;
-            if (s->type == SK_NEST_REAL) {
-                fmi2Real v = s->value;
-                st = f->set_real(f->c, &s->vr, 1, &v);
-            } else if (s->type == SK_NEST_INTEGER) {
-                fmi2Integer v = (fmi2Integer)s->value;
-                st = f->set_integer(f->c, &s->vr, 1, &v);
-            } else {
-                fmi2Boolean v = s->value != 0.0 ? fmi2True : fmi2False;
-                st = f->set_boolean(f->c, &s->vr, 1, &v);
-            }
-            if ((status = check(m, f, "fmi2Set (start value)", st, start_time)) != SK_OK)
+            if ((status = check(m, f, set_name(f, s->type), set_value(f, s->type, s->vr, s->value),
+                                start_time)) != SK_OK)
                 return status;
         }
-        if ((status = check(m, f, "fmi2SetupExperiment",
-                            f->setup_experiment(f->c, fmi2False, 0.0, start_time, fmi2False, 0.0),
-                            start_time)) != SK_OK)
-            return status;
-        if ((status = check(m, f, "fmi2EnterInitializationMode", f->enter_init(f->c),
-                            start_time)) != SK_OK)
-            return status;
+        if (f->c3) {
+            if ((status = check(m, f, "fmi3EnterInitializationMode",
+                                (int)f->enter_init3(f->c3, fmi3False, 0.0, start_time, fmi3False,
+                                                    0.0), start_time)) != SK_OK)
+                return status;
+        } else {
+            if ((status = check(m, f, "fmi2SetupExperiment",
+                                (int)f->setup_experiment(f->c, fmi2False, 0.0, start_time,
+                                                         fmi2False, 0.0), start_time)) != SK_OK)
+                return status;
+            if ((status = check(m, f, "fmi2EnterInitializationMode", (int)f->enter_init(f->c),
+                                start_time)) != SK_OK)
+                return status;
+        }
         f->phase = 1;
     }
     return SK_OK;
@@ -382,7 +544,8 @@ int sk_nest_reset(SkModel *m)
                      "reset", sk_nest_info[k].instance, sk_nest_info[k].file);
             return SK_NESTED;
         }
-        if ((status = check(m, f, "fmi2Reset", f->reset(f->c), m->time)) != SK_OK)
+        if ((status = check(m, f, f->c3 ? "fmi3Reset" : "fmi2Reset", call_reset(f),
+                            m->time)) != SK_OK)
             return status;
         f->phase = 0;
     }
@@ -398,7 +561,8 @@ void sk_nest_terminate(SkModel *m)
     for (k = 0; k < SK_NFMU; k++) {
         Nested *f = &n->f[k];
         if (f->phase == 1 || f->phase == 2) {
-            if (check(m, f, "fmi2Terminate", f->terminate(f->c), m->time) == SK_OK)
+            if (check(m, f, f->c3 ? "fmi3Terminate" : "fmi2Terminate", call_terminate(f),
+                      m->time) == SK_OK)
                 f->phase = 0 + 5; /* terminated: only reset or free from here */
         }
     }
@@ -419,7 +583,6 @@ int sk_nest_write(SkModel *m, int k, double t)
     for (i = 0; i < info->n_in; i++) {
         const SkNestVar *v = &info->in[i];
         double x = m->U[v->index];
-        fmi2Status st;
         if (!isfinite(x)) {
             snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): input %s is %g at t = %.9g s",
                      info->instance, info->file, v->name, x, t);
@@ -429,19 +592,8 @@ int sk_nest_write(SkModel *m, int k, double t)
             return SK_NESTED;
         }
         x = (x - v->offset) / v->scale;
-        if (v->type == SK_NEST_REAL) {
-            fmi2Real r = x;
-            st = f->set_real(f->c, &v->vr, 1, &r);
-        } else if (v->type == SK_NEST_INTEGER) {
-            fmi2Integer r = (fmi2Integer)nearbyint(x);
-            st = f->set_integer(f->c, &v->vr, 1, &r);
-        } else {
-            fmi2Boolean r = x != 0.0 ? fmi2True : fmi2False;
-            st = f->set_boolean(f->c, &v->vr, 1, &r);
-        }
-        if ((status = check(m, f, v->type == SK_NEST_REAL ? "fmi2SetReal" :
-                            v->type == SK_NEST_INTEGER ? "fmi2SetInteger" : "fmi2SetBoolean",
-                            st, t)) != SK_OK)
+        if ((status = check(m, f, set_name(f, v->type), set_value(f, v->type, v->vr, x),
+                            t)) != SK_OK)
             return status;
     }
     return SK_OK;
@@ -463,24 +615,9 @@ int sk_nest_read(SkModel *m, int k, double t, const int *which, int count)
         count = info->n_out;
     for (j = 0; j < count; j++) {
         const SkNestVar *v = &info->out[which ? which[j] : j];
-        double x;
-        fmi2Status st;
-        if (v->type == SK_NEST_REAL) {
-            fmi2Real r = 0.0;
-            st = f->get_real(f->c, &v->vr, 1, &r);
-            x = r;
-        } else if (v->type == SK_NEST_INTEGER) {
-            fmi2Integer r = 0;
-            st = f->get_integer(f->c, &v->vr, 1, &r);
-            x = (double)r;
-        } else {
-            fmi2Boolean r = fmi2False;
-            st = f->get_boolean(f->c, &v->vr, 1, &r);
-            x = r ? 1.0 : 0.0;
-        }
-        if ((status = check(m, f, v->type == SK_NEST_REAL ? "fmi2GetReal" :
-                            v->type == SK_NEST_INTEGER ? "fmi2GetInteger" : "fmi2GetBoolean",
-                            st, t)) != SK_OK)
+        double x = 0.0;
+        if ((status = check(m, f, get_name(f, v->type), get_value(f, v->type, v->vr, &x),
+                            t)) != SK_OK)
             return status;
         m->Y[v->index] = v->scale * x + v->offset;
     }
@@ -501,7 +638,10 @@ int sk_nest_step(SkModel *m, int k, double t, double h)
     if (f->phase == 1) {
         if ((status = sk_nest_write(m, k, t)) != SK_OK)
             return status;
-        if ((status = check(m, f, "fmi2ExitInitializationMode", f->exit_init(f->c), t)) != SK_OK)
+        if ((status = check(m, f, f->c3 ? "fmi3ExitInitializationMode" :
+                            "fmi2ExitInitializationMode",
+                            f->c3 ? (int)f->exit_init3(f->c3) : (int)f->exit_init(f->c),
+                            t)) != SK_OK)
             return status;
         f->phase = 2;
     }
@@ -512,20 +652,25 @@ int sk_nest_step(SkModel *m, int k, double t, double h)
     }
     if ((status = sk_nest_write(m, k, t)) != SK_OK)
         return status;
-    return check(m, f, "fmi2DoStep", f->do_step(f->c, t, h, fmi2True), t);
-}
-
-int sk_nest_substeps(SkModel *m, int component, int n)
-{
-    SkNest *s = (SkNest *)m->nest;
-    return s && s->substeps[component] > 0 ? s->substeps[component] : n;
-}
-
-void sk_nest_set_substeps(SkModel *m, int component, int n)
-{
-    SkNest *s = (SkNest *)m->nest;
-    if (s && component >= 0 && component < SK_NCOMP)
-        s->substeps[component] = n;
+    if (f->c3) {
+        fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
+        fmi3Float64 last = t;
+        const SkNestInfo *info = &sk_nest_info[k];
+        status = check(m, f, "fmi3DoStep", (int)f->do_step3(f->c3, t, h, fmi3True, &event,
+                                                           &terminate, &early, &last), t);
+        if (status == SK_OK && (terminate || (early && last < t + h))) {
+            snprintf(m->msg, sizeof m->msg, "nested FMU %s (%s): fmi3DoStep at t = %.9g s %s",
+                     info->instance, info->file, t, terminate ? "requested termination" :
+                     "returned early, which was not allowed");
+            f->phase = 3;
+            m->fail_kind = SK_FAIL_NESTED;
+            m->fail_index = k;
+            m->fail_time = t;
+            status = SK_NESTED;
+        }
+        return status;
+    }
+    return check(m, f, "fmi2DoStep", (int)f->do_step(f->c, t, h, fmi2True), t);
 }
 
 /* the latest messages (oldest first) and the number of Warnings since open */

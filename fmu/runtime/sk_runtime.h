@@ -93,13 +93,22 @@ void sk_serialize(const SkModel *m, int machine_state, char *out);
 int sk_deserialize(SkModel *m, int *machine_state, const char *in, size_t size);
 
 #if SK_NFMU > 0
-/* ---- nested external FMUs (FMI 2.0 co-simulation), sk_nest.c ---- */
+/* ---- nested external FMUs (FMI 2.0 / 3.0 co-simulation), sk_nest.c ---- */
 #define SK_NEST_REAL 0
 #define SK_NEST_INTEGER 1
 #define SK_NEST_BOOLEAN 2
+/* FMI 3.0 only (INTEGER is Int32 there) */
+#define SK_NEST_FLOAT32 3
+#define SK_NEST_INT8 4
+#define SK_NEST_UINT8 5
+#define SK_NEST_INT16 6
+#define SK_NEST_UINT16 7
+#define SK_NEST_UINT32 8
+#define SK_NEST_INT64 9
+#define SK_NEST_UINT64 10
 typedef struct {
     unsigned vr;
-    int type;                    /* SK_NEST_REAL, _INTEGER or _BOOLEAN */
+    int type;                    /* SK_NEST_REAL, _INTEGER, _BOOLEAN, ... (FMI type) */
     int index;                   /* into U (inputs) or Y (outputs) */
     double scale, offset;        /* ours = scale * FMU's + offset */
     const char *name;            /* the FMU's variable name */
@@ -111,6 +120,7 @@ typedef struct {
     const char *name;
 } SkNestStart;
 typedef struct {
+    int fmi_version;             /* 2 or 3 (co-simulation) */
     const char *instance;        /* component name = folder under the resource root */
     const char *file;            /* the FMU file it came from (for messages) */
     const char *identifier, *guid;
@@ -122,6 +132,7 @@ typedef struct {
 /* generated (sk_model.c) */
 extern const SkNestInfo sk_nest_info[SK_NFMU];
 int sk_mixed_outputs(SkModel *m, double t);
+/* n: RK4 steps per macro step of every native block, times the block's own substeps */
 int sk_mixed_step(SkModel *m, double t, double h, int n);
 /* runtime (sk_nest.c) */
 typedef void (*SkNestLogger)(void *env, int status, const char *category, const char *text);
@@ -134,8 +145,6 @@ void sk_nest_terminate(SkModel *m);
 int sk_nest_write(SkModel *m, int f, double t);
 int sk_nest_read(SkModel *m, int f, double t, const int *which, int n);
 int sk_nest_step(SkModel *m, int f, double t, double h);
-int sk_nest_substeps(SkModel *m, int component, int n);
-void sk_nest_set_substeps(SkModel *m, int component, int n);
 const char *sk_nest_log(SkModel *m, int *warnings);
 typedef void (*SkDerivFn)(double t, const double *x, const double *u, const double *p, double *dx);
 void sk_rk4_held(SkDerivFn f, double t, double h, int n, double *x, int nx, const double *u,
