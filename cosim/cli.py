@@ -21,30 +21,82 @@ def positive_float(text):
     return value
 
 
+#: options of the built-in scenario only: dest -> option string
+SCENARIO_ONLY = {"preset": "--preset", "brush_force": "--brush-force",
+                 "tracker_ignores_load": "--tracker-ignores-load", "load_sweep": "--load-sweep",
+                 "sweep_stop": "--sweep-stop", "engine": "--engine"}
+#: their defaults (a file run refuses any of them set otherwise)
+_RUN_DEFAULTS = {"preset": "paper", "brush_force": 50.0, "tracker_ignores_load": False,
+                 "load_sweep": False, "sweep_stop": None, "engine": "cosim"}
+
+
+def _scenario_timing():
+    from .scenarios import DURATION
+    return {"stop": DURATION, "step": 1e-3, "output_interval": 0.01}
+
+
 def _add_run(subparsers):
-    from .scenarios import DURATION, PRESETS
-    p = subparsers.add_parser("run", help="run a scenario and write results, figure and summary",
-                              description="Run the paper's duct-cleaning scenario end to end.")
-    p.add_argument("system", choices=SCENARIOS, help="scenario to run")
-    p.add_argument("--preset", choices=[k for k in PRESETS], default="paper",
-                   help="parameter preset (docs/presets.md); default: paper")
+    from .cli_tools import system_argument
+    from .scenarios import PRESETS
+    timing = _scenario_timing()
+    p = subparsers.add_parser(
+        "run", help="run the scenario, an SSP system or an FMU; write results",
+        description="Run the paper's duct-cleaning scenario end to end (results.csv, "
+                    "figure8.png, summary.json), or simulate an SSP system or a single FMU "
+                    "(results.csv).")
+    p.add_argument("system", metavar="SYSTEM", type=system_argument,
+                   help=f"a built-in scenario ({', '.join(SCENARIOS)}), an .ssp file (or a "
+                        f"directory with SystemStructure.ssd, or an .ssd file) or an .fmu file")
     p.add_argument("--out", default="out", help="output folder (default: ./out)")
-    p.add_argument("--stop", type=positive_float, default=DURATION, help="stop time [s]")
-    p.add_argument("--step", type=positive_float, default=1e-3, help="macro step [s]")
-    p.add_argument("--output-interval", type=positive_float, default=0.01,
-                   help="output interval [s], a multiple of the step")
-    p.add_argument("--engine", choices=("cosim", "monolithic", "compiled"), default="cosim")
-    p.add_argument("--brush-force", type=float, default=50.0, help="brush force F_s [N]")
-    p.add_argument("--tracker-ignores-load", action="store_true",
-                   help="tracker model without the brush load (default: the paper's scheme)")
-    p.add_argument("--load-sweep", action="store_true",
-                   help="also sweep the brush force 0..100 N, tracker knowing/ignoring the load")
-    p.add_argument("--sweep-stop", type=positive_float, default=None,
-                   help="stop time of each sweep run [s] (default: --stop)")
+    p.add_argument("--start", type=float, default=None,
+                   help="start time [s] of a file run (default: the file's, else 0)")
+    p.add_argument("--stop", type=positive_float, default=None,
+                   help=f"stop time [s] (default: {timing['stop']:g} for the scenario, the "
+                        f"file's default experiment otherwise)")
+    p.add_argument("--step", type=positive_float, default=None,
+                   help=f"macro step [s] (default: {timing['step']:g} for the scenario, the "
+                        f"file's otherwise)")
+    p.add_argument("--output-interval", type=positive_float, default=None,
+                   help=f"output interval [s], a multiple of the step (default: "
+                        f"{timing['output_interval']:g} for the scenario, the file's otherwise)")
+    scenario = p.add_argument_group("built-in scenario only")
+    scenario.add_argument("--preset", choices=list(PRESETS), default=_RUN_DEFAULTS["preset"],
+                          help="parameter preset (docs/presets.md); default: paper")
+    scenario.add_argument("--engine", choices=("cosim", "monolithic", "compiled"),
+                          default=_RUN_DEFAULTS["engine"],
+                          help="master engine (files run with 'cosim')")
+    scenario.add_argument("--brush-force", type=float, default=_RUN_DEFAULTS["brush_force"],
+                          help="brush force F_s [N]")
+    scenario.add_argument("--tracker-ignores-load", action="store_true",
+                          help="tracker model without the brush load (default: the paper's "
+                               "scheme)")
+    scenario.add_argument("--load-sweep", action="store_true",
+                          help="also sweep the brush force 0..100 N, tracker knowing/ignoring "
+                               "the load")
+    scenario.add_argument("--sweep-stop", type=positive_float, default=None,
+                          help="stop time of each sweep run [s] (default: --stop)")
     p.set_defaults(handler=_run)
 
 
 def _run(args):
+    from .cli_tools import UsageError, run_file
+    if args.system not in SCENARIOS:
+        given = [opt if dest != "engine" else f"{opt} {args.engine}"
+                 for dest, opt in SCENARIO_ONLY.items()
+                 if getattr(args, dest) != _RUN_DEFAULTS[dest]]
+        if given:
+            raise UsageError(f"{', '.join(given)}: only for the built-in scenario "
+                             f"({', '.join(SCENARIOS)}), not for the file {args.system}")
+        return run_file(args)
+    if args.start not in (None, 0.0):
+        raise UsageError(f"--start {args.start:g}: the {args.system} scenario always starts at 0 s")
+    for dest, value in _scenario_timing().items():
+        if getattr(args, dest) is None:
+            setattr(args, dest, value)
+    return _run_scenario(args)
+
+
+def _run_scenario(args):
     from .duct_job import run_duct_cleaning
     summary = run_duct_cleaning(args.preset, args.out, args.stop, args.step, args.output_interval,
                                 args.engine, F_s=args.brush_force,
@@ -66,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     from fmu import export_cli
 
     from . import cli_tools, sweep_cli
-    cli_tools.add_parsers(sub)  # run SYSTEM as a file too, and info
+    cli_tools.add_info_parser(sub)
     export_cli.add_parser(sub)
     sweep_cli.add_parser(sub)
     return parser

@@ -1,10 +1,10 @@
 """``cosim run FILE`` and ``cosim info FILE``: the command line for system files and FMUs.
 
-``add_parsers(subparsers)`` (called by :func:`cosim.cli.build_parser` after its own ``run``)
-widens ``run`` so that SYSTEM is a built-in scenario, an .ssp file (or a directory holding
-SystemStructure.ssd, or an .ssd file) or a single FMU, adds ``--start``, and adds ``info``.
-The scenario keeps its behaviour and defaults exactly; for files, start, stop, step and
-output interval default to the file's default experiment. Files write ``--out/results.csv``.
+``cosim run`` (cosim/cli.py) takes SYSTEM as a built-in scenario or, through
+:func:`run_file`, an .ssp file (or a directory holding SystemStructure.ssd, or an .ssd file)
+or a single FMU; for files, start, stop, step and output interval default to the file's
+default experiment, and the run writes ``--out/results.csv``. ``add_info_parser`` adds
+``cosim info``.
 """
 from __future__ import annotations
 
@@ -14,60 +14,11 @@ import math
 import sys
 from pathlib import Path
 
-#: options of the built-in scenario only: dest -> option string
-SCENARIO_ONLY = {"preset": "--preset", "brush_force": "--brush-force",
-                 "tracker_ignores_load": "--tracker-ignores-load", "load_sweep": "--load-sweep",
-                 "sweep_stop": "--sweep-stop"}
-#: timing options whose defaults stay the scenario's but come from the file for files
-TIMING = ("stop", "step", "output_interval")
-
-
 class UsageError(ValueError):
     """A command-line argument is wrong; the message names it."""
 
 
-def add_parsers(subparsers) -> None:
-    """Extend the lead's ``run`` sub-command to files and add ``info``."""
-    run = subparsers.choices.get("run")
-    if run is None:
-        raise RuntimeError("cosim.cli_tools.add_parsers must be called after 'run' exists")
-    _extend_run(run)
-    for choice in subparsers._choices_actions:  # the one-line help in `cosim --help`
-        if choice.dest == "run":
-            choice.help = "run the scenario, an SSP system or an FMU; write results"
-    _add_info(subparsers)
-
-
-def _action(parser, dest):
-    return next(a for a in parser._actions if a.dest == dest)
-
-
-def _extend_run(p: argparse.ArgumentParser) -> None:
-    from .cli import SCENARIOS
-    system = _action(p, "system")
-    system.choices = None
-    system.type = _system_argument
-    system.metavar = "SYSTEM"
-    system.help = (f"what to run: a built-in scenario ({', '.join(SCENARIOS)}), an .ssp file "
-                   f"(or a directory with SystemStructure.ssd, or an .ssd file) or an .fmu file")
-    p.description = ("Run the paper's duct-cleaning scenario end to end, or simulate an SSP "
-                     "system or a single FMU and write OUT/results.csv.")
-    scenario_defaults = {}
-    for dest in TIMING:
-        action = _action(p, dest)
-        scenario_defaults[dest] = action.default
-        action.default = None
-        action.help = (f"{action.help} (default: {scenario_defaults[dest]:g} for the scenario, "
-                       f"the file's default experiment otherwise)")
-    p.add_argument("--start", type=float, default=None,
-                   help="start time [s] of a file run (default: the file's, else 0)")
-    engine = _action(p, "engine")
-    engine.help = "master engine of the scenario (files run with 'cosim')"
-    p.set_defaults(handler=_dispatch(p._defaults["handler"], scenario_defaults,
-                                     {d: _action(p, d).default for d in SCENARIO_ONLY}))
-
-
-def _system_argument(text: str) -> str:
+def system_argument(text: str) -> str:
     """SYSTEM: a built-in scenario or an existing file or directory (checked while parsing)."""
     from .cli import SCENARIOS
     if text in SCENARIOS or Path(text).exists():
@@ -75,30 +26,6 @@ def _system_argument(text: str) -> str:
     raise argparse.ArgumentTypeError(
         f"invalid choice: {text!r} is neither a built-in scenario ({', '.join(SCENARIOS)}) "
         f"nor an existing .ssp, .ssd or .fmu file or SSP directory")
-
-
-def _dispatch(scenario_handler, timing_defaults, scenario_defaults):
-    from .cli import SCENARIOS
-
-    def handler(args):
-        if args.system in SCENARIOS:
-            if args.start not in (None, 0.0):
-                raise UsageError(f"--start {args.start:g}: the {args.system} scenario always "
-                                 f"starts at 0 s")
-            for dest, value in timing_defaults.items():
-                if getattr(args, dest) is None:
-                    setattr(args, dest, value)
-            return scenario_handler(args)
-        given = [SCENARIO_ONLY[d] for d in SCENARIO_ONLY
-                 if getattr(args, d) != scenario_defaults[d]]
-        if args.engine != "cosim":
-            given.append(f"--engine {args.engine}")
-        if given:
-            raise UsageError(f"{', '.join(given)}: only for the built-in scenario "
-                             f"({', '.join(SCENARIOS)}), not for the file {args.system}")
-        return run_file(args)
-
-    return handler
 
 
 # -- running a file ------------------------------------------------------------------------------
@@ -174,7 +101,7 @@ def run_file(args) -> int:
 
 
 # -- info ----------------------------------------------------------------------------------------
-def _add_info(subparsers) -> None:
+def add_info_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "info", help="show what an FMU or an SSP file contains",
         description="Show the ports (with units and start values), parameters and default "
@@ -193,4 +120,4 @@ def _info(args) -> int:
     return 0
 
 
-__all__ = ["add_parsers", "open_system", "run_file", "timing", "UsageError"]
+__all__ = ["add_info_parser", "open_system", "run_file", "system_argument", "timing", "UsageError"]
