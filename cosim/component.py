@@ -103,32 +103,39 @@ class BlockComponent(Component):
             self._group_functions[key] = (self.block.output_function(idx), np.array(idx, int))
         return self._group_functions[key]
 
-    def _call(self, fn, t, x):
+    def _call(self, fn, t, x, u=None):
         # Plain lists: scalar arithmetic on Python floats is about 3x faster than on numpy
         # scalars. Python floats raise where IEEE arithmetic gives inf or nan; then the call
         # is redone on numpy scalars so that the master's finite checks name the state or port.
+        u = self.u.tolist() if u is None else u
         try:
-            return fn(t, x.tolist(), self.u.tolist(), self.block.parameter_args)
+            return fn(t, x, u, self.block.parameter_args)
         except (OverflowError, ZeroDivisionError):
             with np.errstate(all="ignore"):
-                return fn(t, x, self.u, self.block.parameter_args)
+                return fn(t, np.array(x, float), np.array(u, float), self.block.parameter_args)
 
     def evaluate(self, t, outputs=None):
         fn, idx = self._group(outputs)
-        self.y[idx] = self._call(fn, t, self.x)
+        self.y[idx] = self._call(fn, t, self.x.tolist())
 
-    def derivatives(self, t, x):
-        return np.array(self._call(self._f, t, x))
+    def derivatives(self, t, x) -> list:
+        """dx/dt [state units/s] at (t, x) with the current inputs, as a list."""
+        return self._call(self._f, t, x.tolist() if isinstance(x, np.ndarray) else list(x))
 
     def do_step(self, t, h):
         if self.block.n_states == 0:
             return
         n = self.substeps
         dt = h / n
-        x = self.x
+        u = self.u.tolist()  # held over the step
+
+        def f(tt, xx):
+            return self._call(self._f, tt, xx, u)
+
+        x = self.x.tolist()
         for k in range(n):
-            x = rk4_step(self.derivatives, t + k * dt, x, dt)
-        self.x = x
+            x = rk4_step(f, t + k * dt, x, dt)
+        self.x = np.array(x)
 
     def get_state(self):
         return self.x.copy()
@@ -138,12 +145,15 @@ class BlockComponent(Component):
 
 
 def rk4_step(f, t, x, h):
-    """One classical Runge-Kutta step of dx/dt = f(t, x)."""
+    """One classical Runge-Kutta step of dx/dt = f(t, x) on lists of floats (for the few
+    states of a block, list arithmetic beats numpy's per-call overhead)."""
+    h2 = h / 2
     k1 = f(t, x)
-    k2 = f(t + h / 2, x + h / 2 * k1)
-    k3 = f(t + h / 2, x + h / 2 * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    k2 = f(t + h2, [a + h2 * b for a, b in zip(x, k1)])
+    k3 = f(t + h2, [a + h2 * b for a, b in zip(x, k2)])
+    k4 = f(t + h, [a + h * b for a, b in zip(x, k3)])
+    h6 = h / 6
+    return [a + h6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
 
 
 def first_non_finite(values: np.ndarray) -> Optional[int]:

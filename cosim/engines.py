@@ -240,21 +240,25 @@ class MonolithicEngine(Engine):
         for comp, x in zip(self.blocks, np.split(X, self._splits)):
             comp.x = x
 
-    def rhs(self, t, X):
-        self._scatter(X)
+    def rhs(self, t, X) -> np.ndarray:
+        """dX/dt of the whole system at (t [s], X): every native state, in component order."""
+        return np.array(self._rates(t, X))
+
+    def _rates(self, t, X) -> list:
+        self._scatter(np.asarray(X, dtype=float))
         self.evaluate_outputs(t)
         for comp in self.blocks:  # inputs pulled during output evaluation may predate later groups
             self.pull_inputs(comp)
-        return np.concatenate([comp.derivatives(t, comp.x) for comp in self.blocks])
+        return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
 
     def advance(self, t, h):
         if not self.blocks:
             return
-        X = np.concatenate([c.x for c in self.blocks])
+        X = np.concatenate([c.x for c in self.blocks]).tolist()
         dt = h / self.substeps
         for k in range(self.substeps):
-            X = rk4_step(self.rhs, t + k * dt, X, dt)
-        self._scatter(X)
+            X = rk4_step(self._rates, t + k * dt, X, dt)
+        self._scatter(np.array(X))
         for comp in self.blocks:
             self.check_states(t + h, comp)
 
