@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from benchmarks.common import cpu_model
+
 
 def warm_up(engine="cosim"):
     """Build and run the scenario briefly in this process (generates the blocks' numeric
@@ -27,17 +29,6 @@ def warm_up(engine="cosim"):
     from cosim.scenarios import duct_cleaning
     duct_cleaning("reproduction").simulate(0.0, 0.01, 1e-3, engine=engine)
     return os.getpid()
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def cpu_share(result) -> str:

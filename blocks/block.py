@@ -29,6 +29,11 @@ from .ports import (INPUT, OUTPUT, REAL, Constraint, Parameter, ParameterError, 
 TIME = sp.Symbol("time", real=True)
 
 
+def start_parameter_name(element: str) -> str:
+    """Name of the parameter holding a state element's initial value: ``x[2]`` -> ``x_2_start``."""
+    return element.replace("[", "_").replace("]", "") + "_start"
+
+
 @dataclass
 class Equations:
     """The symbolic model of a block, flattened to scalars (vector ports become elements)."""
@@ -96,8 +101,7 @@ class EquationBuilder:
         self.eq.states.append(state)
         self.eq.state_symbols.extend(syms if shape > 1 else [syms])
         for elem, value in zip(state.elements, starts):
-            start_name = elem.replace("[", "_").replace("]", "") + "_start"
-            self.parameter(start_name, value, unit, f"initial value of {elem}")
+            self.parameter(start_parameter_name(elem), value, unit, f"initial value of {elem}")
         return syms
 
     def der(self, state, expr):
@@ -271,8 +275,7 @@ class Block:
 
     def initial_state(self) -> np.ndarray:
         """States at t0, from the ``*_start`` parameters."""
-        names = [e.replace("[", "_").replace("]", "") + "_start"
-                 for s in self.equations.states for e in s.elements]
+        names = [start_parameter_name(e) for s in self.equations.states for e in s.elements]
         return np.array([self[n] for n in names], dtype=float)
 
     def input_vector(self, values: dict | None = None) -> np.ndarray:

@@ -29,7 +29,3 @@ def positive_part(value):
 def select(*cases):
     """Piecewise from (expression, condition) pairs; the last condition may be True."""
     return sp.Piecewise(*cases)
-
-
-def matrix(rows):
-    return sp.Matrix(rows)

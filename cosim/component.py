@@ -30,8 +30,8 @@ class Component(ABC):
     u: np.ndarray
     y: np.ndarray
 
-    #: variables recordable besides outputs: name -> callable returning the current value
     def probes(self) -> dict[str, callable]:
+        """Variables recordable besides outputs (states...): name -> callable giving the value."""
         return {}
 
     @abstractmethod

@@ -47,7 +47,6 @@ class Engine:
         self._incoming = self._gather_plan(system)
         self._groups = [(self.components[g.component], g.outputs, g.loop, _indices(
             self.components[g.component], g.outputs)) for g in self.schedule.groups]
-        self.time = None
 
     # -- signal flow -----------------------------------------------------------------------------
     def _gather_plan(self, system):

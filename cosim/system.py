@@ -122,12 +122,6 @@ class System:
                                   f"range 1..{port.shape}")
         return PortRef(comp.name, port_name, i, slice(whole.start + i - 1, whole.start + i))
 
-    def port(self, ref: str):
-        """The Port declaration behind 'component.port' (input or output)."""
-        m = _REF.match(ref)
-        comp = self[m.group("comp")]
-        return comp.outputs.get(m.group("port")) or comp.inputs[m.group("port")]
-
     def connect(self, source: str, target: str, gain: float = 1.0, offset: float = 0.0) -> Connection:
         """Wire an output to an input, checking direction, type, shape, units and drivers."""
         src = self._resolve(source, "output")

@@ -29,7 +29,7 @@ from typing import Optional, Sequence, Union
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from blocks.block import Block
+from blocks.block import Block, start_parameter_name
 from cosim.component import BlockComponent
 from cosim.schedule import AlgebraicLoopError, build_schedule
 from cosim.system import System, WiringError
@@ -467,18 +467,7 @@ class FusedModel:
                 L.append(f"    c{comp_index[cname]}_deriv(t, X + {lay.x_off}, U + {lay.u_off}, "
                          f"P + {lay.p_off}, DX + {lay.x_off});")
         L += ["    (void)t; (void)X; (void)U; (void)P; (void)DX;", "}", "",
-              "void sk_start(const double *P, double *X, double *U)", "{"]
-        for cname, lay in self.layouts.items():
-            index = {p.name: k for k, p in enumerate(lay.block.equations.parameters)}
-            k = lay.x_off
-            for s in lay.block.equations.states:
-                for e in s.elements:
-                    pname = e.replace("[", "_").replace("]", "") + "_start"
-                    L.append(f"    X[{k}] = P[{lay.p_off + index[pname]}];")
-                    k += 1
-        for j, pj in sorted(self.fixed_p.items()):
-            L.append(f"    U[{j}] = P[{pj}];")
-        L += ["    (void)P; (void)X; (void)U;", "}", ""]
+              *start_source(self)]
         # Directional derivatives: forward propagation through the schedule, exact per block.
         L += ["void sk_directional(double t, const double *X, double *U, const double *P,",
               "                    const double *Y, const double *dX, double *dU, double *dY,",
@@ -689,3 +678,18 @@ def _c_float(value: float) -> str:
 
 def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def start_source(model) -> list:
+    """C of ``sk_start``: states from their ``*_start`` parameters, fixed inputs from theirs."""
+    L = ["void sk_start(const double *P, double *X, double *U)", "{"]
+    for lay in model.layouts.values():
+        index = {p.name: k for k, p in enumerate(lay.block.equations.parameters)}
+        k = lay.x_off
+        for s in lay.block.equations.states:
+            for e in s.elements:
+                L.append(f"    X[{k}] = P[{lay.p_off + index[start_parameter_name(e)]}];")
+                k += 1
+    for j, pj in sorted(model.fixed_p.items()):
+        L.append(f"    U[{j}] = P[{pj}];")
+    return L + ["    (void)P; (void)X; (void)U;", "}", ""]

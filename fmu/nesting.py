@@ -164,6 +164,7 @@ def _tables(model) -> list[str]:
 
 def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
     """C of the held-input co-simulation of ``model`` (a FusedModel nesting FMUs)."""
+    from .codegen import start_source  # codegen imports this module
     nest_index = {c: k for k, c in enumerate(model.nested)}
     groups_of: dict[str, list] = {c: [] for c in model.layouts}
     for g in model.schedule.groups:
@@ -171,18 +172,7 @@ def mixed_source(model, group_fn: dict, comp_index: dict) -> str:
     L = ["/* ---- held-input co-simulation of native blocks and nested FMUs (fmu.nesting) ---- */",
          "#include <stdio.h>"]
     L += _tables(model)
-    L += ["", "void sk_start(const double *P, double *X, double *U)", "{"]
-    for cname, lay in model.layouts.items():
-        index = {p.name: k for k, p in enumerate(lay.block.equations.parameters)}
-        k = lay.x_off
-        for s in lay.block.equations.states:
-            for e in s.elements:
-                pname = e.replace("[", "_").replace("]", "") + "_start"
-                L.append(f"    X[{k}] = P[{lay.p_off + index[pname]}];")
-                k += 1
-    for j, pj in sorted(model.fixed_p.items()):
-        L.append(f"    U[{j}] = P[{pj}];")
-    L += ["    (void)P; (void)X; (void)U;", "}", ""]
+    L += ["", *start_source(model)]
 
     def out_rows(cname, outputs):
         comp = model.layouts[cname].block.component

@@ -137,11 +137,22 @@ def test_unconnected_input_is_an_error_naming_it():
         s.simulate(0, 1, 0.1)
 
 
-def test_type_check_boolean_into_real_is_allowed_real_into_integer_is_not():
+class Counter(Block):
+    """An integer input, passed through."""
+
+    def declare(self, eq):
+        n = eq.input("n", type="integer")
+        eq.output("y", n)
+
+
+def test_type_check_integer_into_real_is_allowed_real_into_integer_is_not():
     s = System()
     s.add(Vector("v"))
     s.add(Gain("g"))
+    s.add(Counter("c"))
     s.connect("v.flag", "g.u")  # integer -> real: fine
+    with pytest.raises(WiringError, match="type real cannot drive type integer"):
+        s.connect("g.y", "c.n")
 
 
 # -- scheduling -----------------------------------------------------------------------------------

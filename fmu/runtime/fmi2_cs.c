@@ -230,19 +230,11 @@ fmi2Status fmi2Reset(fmi2Component comp)
 {
     Instance *c = allowed(comp, "fmi2Reset", S_ANY_BUT_FATAL);
     if (!c) return fmi2Error;
-#if SK_NFMU > 0
-    { /* keep the nested instances; reset them */
-        void *nest = c->m.nest;
-        int status;
-        sk_init(&c->m, 0.0);
-        c->m.nest = nest;
-        status = sk_nest_reset(&c->m);
+    {
+        int status = sk_reset(&c->m);
         if (status != SK_OK)
             return from_runtime(c, status, "fmi2Reset");
     }
-#else
-    sk_init(&c->m, 0.0);
-#endif
     c->start_time = 0.0;
     c->state = S_INSTANTIATED;
     return fmi2OK;

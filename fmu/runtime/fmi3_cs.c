@@ -286,19 +286,11 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 {
     Instance *c = allowed(instance, "fmi3Reset", S_ANY);
     if (!c) return fmi3Error;
-#if SK_NFMU > 0
-    { /* keep the nested instances; reset them */
-        void *nest = c->m.nest;
-        int status;
-        sk_init(&c->m, 0.0);
-        c->m.nest = nest;
-        status = sk_nest_reset(&c->m);
+    {
+        int status = sk_reset(&c->m);
         if (status != SK_OK)
             return from_runtime(c, status, "fmi3Reset");
     }
-#else
-    sk_init(&c->m, 0.0);
-#endif
     c->state = S_INSTANTIATED;
     return fmi3OK;
 }

@@ -39,6 +39,19 @@ void sk_init(SkModel *m, double start_time)
     m->dirty = 1;
 }
 
+int sk_reset(SkModel *m)
+{
+#if SK_NFMU > 0
+    void *nest = m->nest; /* the nested instances stay; they are reset, not reloaded */
+    sk_init(m, 0.0);
+    m->nest = nest;
+    return sk_nest_reset(m);
+#else
+    sk_init(m, 0.0);
+    return SK_OK;
+#endif
+}
+
 static int check_outputs(SkModel *m, double t)
 {
     for (int i = 0; i < SK_NY; i++) {

@@ -78,6 +78,7 @@ extern const char *const sk_var_name[SK_NVARS];
 
 /* runtime (sk_runtime.c) */
 void sk_init(SkModel *m, double start_time);
+int sk_reset(SkModel *m); /* fmiReset: defaults back, nested FMUs reset */
 int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
