@@ -9,12 +9,15 @@ inputs held) and get/set of its internal state (for retries and rollbacks).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+import math
 from typing import Optional
 
 import numpy as np
 
 from blocks.block import Block
 from blocks.ports import Parameter, Port
+
+from .results import NonFiniteError
 
 
 class Component(ABC):
@@ -27,8 +30,8 @@ class Component(ABC):
     feedthrough: dict[str, set[str]]
     input_slices: dict[str, slice]
     output_slices: dict[str, slice]
-    u: np.ndarray
-    y: np.ndarray
+    u: list  # input values, a flat sequence of floats laid out by input_slices
+    y: list  # output values, laid out by output_slices
 
     def probes(self) -> dict[str, callable]:
         """Variables recordable besides outputs (states...): name -> callable giving the value."""
@@ -42,8 +45,9 @@ class Component(ABC):
         """Reset internal states to their start values at ``start_time`` [s]."""
 
     @abstractmethod
-    def evaluate(self, t: float, outputs: Optional[list[str]] = None) -> None:
-        """Write the outputs (all, or the named ports) into ``y`` at time ``t`` [s]."""
+    def evaluate(self, t: float, outputs: Optional[tuple[str, ...]] = None) -> Optional[bool]:
+        """Write the outputs (all, or the named ports) into ``y`` at time ``t`` [s]. Return
+        False if they were already up to date (nothing written); None or True otherwise."""
 
     @abstractmethod
     def do_step(self, t: float, h: float) -> None:
@@ -60,7 +64,13 @@ class Component(ABC):
 
 
 class BlockComponent(Component):
-    """A native block in the Python engine: fixed-step RK4 with ``substeps`` per macro step."""
+    """A native block in the Python engine: fixed-step RK4 with ``substeps`` per macro step
+    (the block's generated step, :mod:`blocks.pystep`).
+
+    ``u``, ``y`` and ``x`` are plain lists of floats: a block has a few values, and the
+    generated functions do scalar arithmetic, which is about 3x faster on Python floats than
+    on numpy scalars (and indexing a list is far cheaper than indexing an array).
+    """
 
     def __init__(self, block: Block, substeps: int = 1):
         if not isinstance(block, Block):
@@ -71,96 +81,175 @@ class BlockComponent(Component):
         self.parameters = block.parameters
         self.feedthrough = block.feedthrough
         self.input_slices, self.output_slices = block.input_slices, block.output_slices
-        self.u = block.input_vector()
-        self.y = np.zeros(block.n_outputs)
-        self.x = block.initial_state()
+        self.u = block.input_vector().tolist()
+        self.y = [0.0] * block.n_outputs
+        self.x = block.initial_state().tolist()
         self.substeps = int(substeps)
         self._f = block._compiled.f
+        self._n_states = block.n_states
+        self._rk4 = block._compiled.rk4 if block.n_states else None
         self._group_functions: dict[tuple, tuple] = {}
+        self._evaluated: dict = {}  # output subset -> the (t, p, x, u) it was last computed at
 
     def set_parameters(self, **values) -> None:
         self.block.set_parameters(**values)
 
     def probes(self):
-        names = [e for s in self.block.equations.states for e in s.elements]
-        return {n: (lambda i=i: self.x[i]) for i, n in enumerate(names)}
+        return {n: (lambda i=i: self.x[i]) for i, n in enumerate(self.state_names)}
 
     @property
     def state_names(self) -> list[str]:
         return [e for s in self.block.equations.states for e in s.elements]
 
     def setup(self, start_time: float) -> None:
-        self.x = self.block.initial_state()
+        self.x = self.block.initial_state().tolist()
 
     def _group(self, outputs):
         key = tuple(outputs) if outputs is not None else None
-        if key not in self._group_functions:
+        if key not in self._group_functions:  # built on first use, per output subset
             if key is None:
                 idx = list(range(self.block.n_outputs))
             else:
                 idx = [i for name in key for i in range(self.output_slices[name].start,
                                                         self.output_slices[name].stop)]
-            self._group_functions[key] = (self.block.output_function(idx), np.array(idx, int))
+            self._group_functions[key] = (self.block.output_function(idx), idx, as_slice(idx),
+                                          frozenset(idx))
         return self._group_functions[key]
 
-    def _call(self, fn, t, x, u=None):
-        # Plain lists: scalar arithmetic on Python floats is about 3x faster than on numpy
-        # scalars. Python floats raise where IEEE arithmetic gives inf or nan; then the call
-        # is redone on numpy scalars so that the master's finite checks name the state or port.
-        u = self.u.tolist() if u is None else u
+    def _call(self, fn, t, x, u):
+        # Python floats raise where IEEE arithmetic gives inf or nan; then the call is redone
+        # on numpy scalars so that the non-finite checks name the state or port at fault.
         try:
             return fn(t, x, u, self.block.parameter_args)
         except (OverflowError, ZeroDivisionError):
-            with np.errstate(all="ignore"):
-                return fn(t, np.array(x, float), np.array(u, float), self.block.parameter_args)
+            return self._ieee_call(fn, t, x, u)
+
+    def _ieee_call(self, fn, t, x, u) -> list:
+        with np.errstate(all="ignore"):
+            return [float(v) for v in fn(t, np.array(x, float), np.array(u, float),
+                                         self.block.parameter_args)]
 
     def evaluate(self, t, outputs=None):
-        fn, idx = self._group(outputs)
-        self.y[idx] = self._call(fn, t, self.x.tolist())
+        if outputs.__class__ is list:
+            outputs = tuple(outputs)
+        fn, idx, contiguous, written = self._group_functions.get(outputs) or self._group(outputs)
+        # Outputs are a function of (t, p, x, u) alone: the same arguments give the same values,
+        # so a Gauss-Seidel refresh at t + h is not computed again at the output point t + h.
+        x, u, p = self.x, self.u, self.block.parameter_args
+        memo = self._evaluated
+        last = memo.get(outputs)
+        if last is not None and last[0] == t and last[1] is p and last[2] == x and last[3] == u:
+            return False
+        values = self._call(fn, t, x, u)
+        if contiguous is not None:
+            self.y[contiguous] = values
+        else:
+            for i, v in zip(idx, values):
+                self.y[i] = v
+        for other in [k for k in memo if k != outputs and
+                      not self._group_functions[k][3].isdisjoint(written)]:
+            del memo[other]  # those outputs were overwritten with other arguments
+        memo[outputs] = (t, p, x[:], u[:])
+        return True
 
     def derivatives(self, t, x) -> list:
         """dx/dt [state units/s] at (t, x) with the current inputs, as a list."""
-        return self._call(self._f, t, x.tolist() if isinstance(x, np.ndarray) else list(x))
+        return self._call(self._f, t, list(x), self.u)
 
     def do_step(self, t, h):
-        if self.block.n_states == 0:
+        if not self._n_states:
             return
         n = self.substeps
         dt = h / n
-        u = self.u.tolist()  # held over the step
+        u, p = self.u[:], self.block.parameter_args  # inputs held over the step
+        x = self.x
+        try:
+            step = self._rk4
+            for k in range(n):
+                x = step(t + k * dt, x, u, p, dt)
+        except (OverflowError, ZeroDivisionError):  # see _call: redo on IEEE arithmetic
+            def ieee(tt, xx, uu, pp):
+                return self._ieee_call(self._f, tt, xx, uu)
+            x = self.x
+            for k in range(n):
+                x = rk4_step(ieee, t + k * dt, x, dt, (u, p))
+        self.x = x
+        self.check_states(t + h)
 
-        def f(tt, xx):
-            return self._call(self._f, tt, xx, u)
-
-        x = self.x.tolist()
-        for k in range(n):
-            x = rk4_step(f, t + k * dt, x, dt)
-        self.x = np.array(x)
+    def check_states(self, t: float) -> None:
+        """Raise NonFiniteError naming the first NaN/inf state at ``t`` [s]."""
+        bad = first_non_finite(self.x)
+        if bad is not None:
+            raise NonFiniteError(f"{self.name}: state {self.state_names[bad]} is "
+                                 f"{self.x[bad]} at t = {t:.9g} s", time=t, component=self.name)
 
     def get_state(self):
-        return self.x.copy()
+        return np.array(self.x, dtype=float)
 
     def set_state(self, state):
-        self.x = np.array(state, dtype=float)
+        self.x = [float(v) for v in state]
 
 
-def rk4_step(f, t, x, h):
-    """One classical Runge-Kutta step of dx/dt = f(t, x) on lists of floats (for the few
-    states of a block, list arithmetic beats numpy's per-call overhead)."""
+def rk4_step(f, t, x, h, args=()):
+    """One classical Runge-Kutta step of dx/dt = f(t, x, *args) on lists of floats (for the
+    few states of a block, list arithmetic beats numpy's per-call overhead)."""
     h2 = h / 2
-    k1 = f(t, x)
-    k2 = f(t + h2, [a + h2 * b for a, b in zip(x, k1)])
-    k3 = f(t + h2, [a + h2 * b for a, b in zip(x, k2)])
-    k4 = f(t + h, [a + h * b for a, b in zip(x, k3)])
+    k1 = f(t, x, *args)
+    k2 = f(t + h2, [a + h2 * b for a, b in zip(x, k1)], *args)
+    k3 = f(t + h2, [a + h2 * b for a, b in zip(x, k2)], *args)
+    k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], *args)
     h6 = h / 6
     return [a + h6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
 
 
-def first_non_finite(values: np.ndarray) -> Optional[int]:
-    """Index of the first NaN/inf in ``values``, or None."""
-    if np.isfinite(values).all():
-        return None
-    return int(np.flatnonzero(~np.isfinite(values))[0])
+def first_non_finite(values) -> Optional[int]:
+    """Index of the first NaN/inf in ``values`` (a sequence of floats), or None."""
+    try:
+        if math.isfinite(sum(values)):  # one C loop; a finite sum means every value is finite
+            return None
+    except OverflowError:  # a Python int too large for a float: scan
+        pass
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            return i
+    return None
 
 
-__all__ = ["Component", "BlockComponent", "rk4_step", "first_non_finite"]
+def check_outputs(comp: Component, t: float, indices, values) -> None:
+    """Raise NonFiniteError naming the output port element of ``comp`` whose freshly computed
+    value (``values[k]`` is ``comp.y[indices[k]]``) is NaN or infinite at ``t`` [s]."""
+    bad = first_non_finite(values)
+    if bad is None:
+        return
+    port = output_element(comp, indices[bad])
+    raise NonFiniteError(f"{comp.name}.{port} is {values[bad]} at t = {t:.9g} s "
+                         f"(inputs: {describe_inputs(comp)})", time=t, component=comp.name)
+
+
+def output_element(comp: Component, index: int) -> str:
+    """Name of the scalar output ``comp.y[index]`` ('port' or 'port[i]')."""
+    for name, sl in comp.output_slices.items():
+        if sl.start <= index < sl.stop:
+            return comp.outputs[name].elements[index - sl.start]
+    return f"#{index}"
+
+
+def describe_inputs(comp: Component) -> str:
+    """'port=value, ...' of the current inputs, for error messages."""
+    parts = []
+    for name, sl in comp.input_slices.items():
+        vals = list(comp.u[sl])
+        parts.append(f"{name}={vals[0]:.6g}" if len(vals) == 1 else
+                     f"{name}=[{', '.join(f'{v:.6g}' for v in vals)}]")
+    return ", ".join(parts) or "none"
+
+
+def as_slice(indices) -> Optional[slice]:
+    """``indices`` as a slice if they are consecutive (faster list assignment), else None."""
+    if indices and list(indices) == list(range(indices[0], indices[0] + len(indices))):
+        return slice(indices[0], indices[0] + len(indices))
+    return None
+
+
+__all__ = ["Component", "BlockComponent", "rk4_step", "first_non_finite", "check_outputs",
+           "output_element", "describe_inputs", "as_slice"]

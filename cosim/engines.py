@@ -12,12 +12,13 @@
 from __future__ import annotations
 
 import logging
+from math import isfinite
 
 import numpy as np
 
 from .clock import Clock
-from .component import BlockComponent, first_non_finite, rk4_step
-from .results import NonFiniteError, Recorder, SimulationError
+from .component import BlockComponent, as_slice, check_outputs, rk4_step
+from .results import Recorder, SimulationError
 from .schedule import build_schedule
 
 log = logging.getLogger(__name__)
@@ -45,88 +46,87 @@ class Engine:
         self.loop_tolerance = loop_tolerance
         self.loop_max_iterations = loop_max_iterations
         self._incoming = self._gather_plan(system)
-        self._groups = [(self.components[g.component], g.outputs, g.loop, _indices(
-            self.components[g.component], g.outputs)) for g in self.schedule.groups]
+        self._scheduled = [(self.components[g.component], g.outputs, g.loop)
+                           for g in self.schedule.groups]
+        self._all_groups = _merged(self._scheduled)
+        self._groups = self._all_groups  # what evaluate_outputs evaluates (see run)
 
     # -- signal flow -----------------------------------------------------------------------------
     def _gather_plan(self, system):
-        """Per target component, one indexed copy per source component (the hot path)."""
-        plan = {name: {} for name in self.components}
-        for con in system.connections:
-            entry = plan[con.target_ref.component].setdefault(con.source_ref.component,
-                                                              ([], [], [], []))
-            src, dst = con.source_ref.slice, con.target_ref.slice
-            entry[0].extend(range(src.start, src.stop))
-            entry[1].extend(range(dst.start, dst.stop))
-            entry[2].extend([con.factor * con.gain] * (src.stop - src.start))
-            entry[3].extend([con.offset] * (src.stop - src.start))
-        result = {}
-        for target, sources in plan.items():
-            result[target] = []
-            for source, (s_idx, d_idx, k, off) in sources.items():
-                k, off = np.array(k), np.array(off)
-                linear = None if (np.all(k == 1) and np.all(off == 0)) else (k, off)
-                result[target].append((self.components[source], np.array(s_idx), np.array(d_idx),
-                                       linear))
-        return result
+        """Per target component, its connections as (source component, source slice, target
+        slice, (gain, offset) or None): a whole port moves as one slice copy (the hot path)."""
+        plan = {name: [] for name in self.components}
+        for con in sorted(system.connections, key=lambda c: (c.target_ref.component,
+                                                             c.target_ref.slice.start)):
+            k = con.factor * con.gain
+            linear = None if (k == 1 and con.offset == 0) else (k, con.offset)
+            src, s, d = self.components[con.source_ref.component], con.source_ref.slice, \
+                con.target_ref.slice
+            entries = plan[con.target_ref.component]
+            if entries and entries[-1][0] is src and entries[-1][3] == linear \
+                    and entries[-1][1].stop == s.start and entries[-1][2].stop == d.start:
+                # consecutive ports from one source to consecutive inputs: one slice copy
+                last = entries[-1]
+                entries[-1] = (src, slice(last[1].start, s.stop), slice(last[2].start, d.stop),
+                               linear)
+            else:
+                entries.append((src, s, d, linear))
+        return plan
 
     def pull_inputs(self, comp) -> None:
-        for src, s_idx, d_idx, linear in self._incoming[comp.name]:
-            if linear is None:
-                comp.u[d_idx] = src.y[s_idx]
-            else:
-                comp.u[d_idx] = src.y[s_idx] * linear[0] + linear[1]
+        """Copy the connected outputs into ``comp.u`` (with gain and offset)."""
+        u = comp.u
+        for src, s, d, linear in self._incoming[comp.name]:
+            u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1] for v in src.y[s]]
 
-    def _evaluate_group(self, t, comp, outputs, idx):
-        self.pull_inputs(comp)
-        comp.evaluate(t, outputs)
-        bad = first_non_finite(comp.y[idx])
-        if bad is not None:
-            port = _port_at(comp, int(idx[bad]))
-            raise NonFiniteError(f"{comp.name}.{port} is {comp.y[idx][bad]} at t = {t:.9g} s "
-                                 f"(inputs: {_describe_inputs(comp)})", time=t, component=comp.name)
+    def _evaluate_group(self, t, comp, outputs, idx, sl):
+        u = comp.u
+        for src, s, d, linear in self._incoming[comp.name]:  # pull_inputs, inlined: hot
+            u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1] for v in src.y[s]]
+        if comp.evaluate(t, outputs) is False:  # unchanged since computed (and checked)
+            return
+        y = comp.y
+        values = y[sl] if sl is not None else [y[i] for i in idx]
+        if not isfinite(sum(values)):  # a finite sum: every value is finite (the hot path)
+            check_outputs(comp, t, idx, values)
 
     def evaluate_outputs(self, t: float) -> None:
         """All outputs at time t, in schedule order; algebraic loops iterated to a fixed point."""
-        groups = self._groups
-        i = 0
-        while i < len(groups):
-            comp, outputs, loop, idx = groups[i]
-            if not loop:
-                self._evaluate_group(t, comp, outputs, idx)
-                i += 1
-                continue
-            j = i
-            while j < len(groups) and groups[j][2] == loop:
-                j += 1
-            self._iterate_loop(t, groups[i:j])
-            i = j
+        evaluate = self._evaluate_group
+        for comp, outputs, members, idx, sl in self._groups:
+            if members is None:
+                evaluate(t, comp, outputs, idx, sl)
+            else:
+                self._iterate_loop(t, members)
 
     def _iterate_loop(self, t, members):
         for it in range(self.loop_max_iterations):
-            before = [comp.y[idx].copy() for comp, _, _, idx in members]
-            for comp, outputs, _, idx in members:
-                self._evaluate_group(t, comp, outputs, idx)
-            change = max(float(np.max(np.abs(comp.y[idx] - old) / (1 + np.abs(old))))
-                         for (comp, _, _, idx), old in zip(members, before))
+            before = [[comp.y[i] for i in idx] for comp, _, _, idx, _ in members]
+            for member in members:
+                self._evaluate_group(t, member[0], member[1], member[3], member[4])
+            change = max(abs(comp.y[i] - b) / (1 + abs(b))
+                         for (comp, _, _, idx, _), old in zip(members, before)
+                         for i, b in zip(idx, old))
             if change <= self.loop_tolerance:
                 return
-        ports = ", ".join(f"{c.name}.{o}" for c, outs, _, _ in members for o in outs)
+        ports = ", ".join(f"{c.name}.{o}" for c, outs, _, _, _ in members for o in outs)
         raise LoopConvergenceError(f"algebraic loop over {ports} did not converge in "
                                    f"{self.loop_max_iterations} iterations at t = {t:.9g} s "
                                    f"(last relative change {change:.3g}, tolerance "
                                    f"{self.loop_tolerance:g})", time=t)
 
-    def check_states(self, t: float, comp) -> None:
-        if isinstance(comp, BlockComponent):
-            bad = first_non_finite(comp.x)
-            if bad is not None:
-                raise NonFiniteError(f"{comp.name}: state {comp.state_names[bad]} is "
-                                     f"{comp.x[bad]} at t = {t:.9g} s", time=t, component=comp.name)
+    def _read_groups(self, recorded: set) -> list:
+        """The groups whose outputs somebody reads, a connection or the recorder (recorded:
+        {(component, port)}); consecutive groups of one component merged into one call."""
+        read = recorded | {(c.source_ref.component, c.source_ref.port)
+                           for c in self.system.connections}
+        return _merged([(comp, [o for o in outputs if (comp.name, o) in read], loop)
+                        for comp, outputs, loop in self._scheduled])
 
     # -- recording -------------------------------------------------------------------------------
-    def _recorder(self, record, capacity) -> Recorder:
-        names, getters = [], []
+    def _recorder(self, record, capacity) -> tuple[Recorder, set]:
+        """The recorder of ``record`` and the outputs it reads, {(component, port)}."""
+        names, getters, outputs = [], [], set()
         if record is None:
             record = [f"{c}.{p}" for c, comp in self.components.items() for p in comp.outputs]
         for ref in record:
@@ -140,6 +140,7 @@ class Engine:
                     if var in (base, elem):
                         names.append(f"{cname}.{elem}")
                         getters.append(lambda y=comp.y, i=sl.start + k: y[i])
+                outputs.add((cname, base))
                 continue
             probes = comp.probes()
             hits = [n for n in probes if n == var or n.split("[")[0] == var]
@@ -150,33 +151,40 @@ class Engine:
             for n in hits:
                 names.append(f"{cname}.{n}")
                 getters.append(probes[n])
-        return Recorder(names, getters, capacity)
+        return Recorder(names, getters, capacity), outputs
 
     # -- the run ---------------------------------------------------------------------------------
     def setup(self, t0: float) -> None:
         for comp in self.components.values():
             comp.setup(t0)
         for (cname, _), (ref, values) in self.system.fixed_inputs.items():
-            self.components[cname].u[ref.slice] = values
+            self.components[cname].u[ref.slice] = values.tolist()
 
-    def advance(self, t: float, h: float) -> None:  # pragma: no cover - abstract
+    def advance(self, t: float, h: float, t_end: float) -> None:  # pragma: no cover - abstract
+        """Advance every component from ``t`` by ``h`` [s] to ``t_end`` (the exact tick time,
+        which ``t + h`` may miss by a rounding)."""
         raise NotImplementedError
 
     def run(self, start, stop, step, output_interval=None, record=None):
         clock = Clock(start, stop, step, output_interval)
-        recorder = self._recorder(record, clock.n_outputs())
+        recorder, recorded = self._recorder(record, clock.n_outputs())
+        # outputs nobody reads are not evaluated: an FMU's unread outputs cost a get call each
+        self._groups = self._read_groups(recorded)
         t = clock.start
         try:
             self.setup(t)
             self.evaluate_outputs(t)
             recorder.record(t)
+            D, advance, evaluate, record = clock.D, self.advance, self.evaluate_outputs, \
+                recorder.record
+            first, every, last = clock.start_tick, clock.output_ticks, clock.stop_tick
             for tick, h_ticks in clock.macro_steps():
-                t = clock.time(tick)
-                t_next = clock.time(tick + h_ticks)
-                self.advance(t, h_ticks / clock.D)
-                self.evaluate_outputs(t_next)
-                if clock.is_output_tick(tick + h_ticks):
-                    recorder.record(t_next)
+                t, t_next = tick / D, (tick + h_ticks) / D  # as clock.time: one rounding
+                advance(t, h_ticks / D, t_next)
+                evaluate(t_next)
+                end = tick + h_ticks
+                if (end - first) % every == 0 or end == last:  # clock.is_output_tick, inlined
+                    record(t_next)
         except SimulationError as err:
             err.result = recorder.result()
             err.time = t if err.time is None else err.time
@@ -185,6 +193,7 @@ class Engine:
             raise SimulationError(f"{self.system.name}: {type(err).__name__} at t = {t:.9g} s: "
                                   f"{err}", result=recorder.result(), time=t) from err
         finally:
+            self._groups = self._all_groups
             for comp in self.components.values():
                 comp.terminate()
         return recorder.result()
@@ -196,29 +205,38 @@ class CosimEngine(Engine):
     def __init__(self, system, **kwargs):
         super().__init__(system, **kwargs)
         order = self.schedule.step_order
-        readers = {name: set() for name in order}
-        for con in system.connections:
-            readers[con.source_ref.component].add(con.target_ref.component)
-        # Gauss-Seidel refreshes a component's outputs after its step only if a component
+        # Gauss-Seidel refreshes a component's outputs after its step only where a component
         # stepped after it reads them; everything is re-evaluated at t + h anyway.
-        self._read_later = {name: bool(readers[name] & set(order[k + 1:]))
-                            for k, name in enumerate(order)}
+        self._steps = []
+        for k, name in enumerate(order):
+            later = set(order[k + 1:])
+            ports = sorted({c.source_ref.port for c in system.connections
+                            if c.source_ref.component == name and c.target_ref.component in later},
+                           key=list(self.components[name].outputs).index)
+            comp = self.components[name]
+            idx = _indices(comp, ports)
+            self._steps.append((comp, tuple(ports) or None, idx, as_slice(idx)))
 
-    def advance(self, t, h):
-        order = [self.components[n] for n in self.schedule.step_order]
+    def advance(self, t, h, t_end):
         if self.order == "jacobi":
-            for comp in order:
+            for comp, _, _, _ in self._steps:
                 self.pull_inputs(comp)
-            for comp in order:
+            for comp, _, _, _ in self._steps:
                 comp.do_step(t, h)
-                self.check_states(t + h, comp)
             return
-        for comp in order:
-            self.pull_inputs(comp)
+        incoming = self._incoming
+        for comp, refresh, idx, sl in self._steps:
+            u = comp.u
+            for src, s, d, linear in incoming[comp.name]:  # pull_inputs, inlined: hot
+                u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1]
+                                                        for v in src.y[s]]
             comp.do_step(t, h)
-            self.check_states(t + h, comp)
-            if self._read_later[comp.name]:
-                comp.evaluate(t + h)  # fresh outputs for the components stepped after this one
+            if refresh is not None and comp.evaluate(t_end, refresh) is not False:
+                # fresh outputs for the components stepped after this one
+                y = comp.y
+                values = y[sl] if sl is not None else [y[i] for i in idx]
+                if not isfinite(sum(values)):
+                    check_outputs(comp, t_end, idx, values)
 
 
 class MonolithicEngine(Engine):
@@ -232,34 +250,36 @@ class MonolithicEngine(Engine):
                              f"not native: {', '.join(foreign)} (use engine='cosim')")
         self.blocks = [c for c in self.components.values() if c.block.n_states]
         self.substeps = substeps or max([c.substeps for c in self.components.values()] or [1])
-        sizes = [c.block.n_states for c in self.blocks]
-        self._splits = np.cumsum(sizes)[:-1]
+        self._spans, lo = [], 0  # each block's states in the system state vector
+        for comp in self.blocks:
+            self._spans.append((comp, slice(lo, lo + comp.block.n_states)))
+            lo += comp.block.n_states
 
-    def _scatter(self, X):
-        for comp, x in zip(self.blocks, np.split(X, self._splits)):
-            comp.x = x
+    def _scatter(self, X: list) -> None:
+        for comp, span in self._spans:
+            comp.x = X[span]
 
     def rhs(self, t, X) -> np.ndarray:
         """dX/dt of the whole system at (t [s], X): every native state, in component order."""
-        return np.array(self._rates(t, X))
+        return np.array(self._rates(t, np.asarray(X, dtype=float).tolist()))
 
-    def _rates(self, t, X) -> list:
-        self._scatter(np.asarray(X, dtype=float))
+    def _rates(self, t, X: list) -> list:
+        self._scatter(X)
         self.evaluate_outputs(t)
         for comp in self.blocks:  # inputs pulled during output evaluation may predate later groups
             self.pull_inputs(comp)
         return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
 
-    def advance(self, t, h):
+    def advance(self, t, h, t_end):
         if not self.blocks:
             return
-        X = np.concatenate([c.x for c in self.blocks]).tolist()
+        X = [v for c in self.blocks for v in c.x]
         dt = h / self.substeps
         for k in range(self.substeps):
             X = rk4_step(self._rates, t + k * dt, X, dt)
-        self._scatter(np.array(X))
+        self._scatter(X)
         for comp in self.blocks:
-            self.check_states(t + h, comp)
+            comp.check_states(t_end)
 
 
 def make_engine(system, engine: str, **kwargs) -> Engine:
@@ -273,23 +293,33 @@ def make_engine(system, engine: str, **kwargs) -> Engine:
     raise ValueError(f"unknown engine {engine!r}: use 'cosim', 'monolithic' or 'compiled'")
 
 
-def _indices(comp, outputs):
-    return np.array([i for o in outputs for i in range(comp.output_slices[o].start,
-                                                       comp.output_slices[o].stop)], dtype=int)
+def _merged(groups) -> list:
+    """[(component, outputs, None, indices, slice or None)] from [(component, outputs, loop)]
+    in schedule order: groups without outputs dropped, neighbours of one component outside
+    algebraic loops joined, the groups of each algebraic loop gathered into one
+    (None, None, [(component, outputs, loop, indices, slice)], None, None)."""
+    out = []
+    for comp, outputs, loop in groups:
+        if not outputs:
+            continue
+        if out and not loop and not out[-1][2] and out[-1][0] is comp:
+            out[-1] = (comp, out[-1][1] + tuple(outputs), 0)
+        else:
+            out.append((comp, tuple(outputs), loop))
+    groups = [(comp, outputs, loop, idx, as_slice(idx))
+              for comp, outputs, loop in out for idx in [_indices(comp, outputs)]]
+    # each algebraic loop as one entry (None, None, members, None, None)
+    segments = []
+    for g in groups:
+        if not g[2]:
+            segments.append(g[:2] + (None,) + g[3:])
+        elif segments and segments[-1][0] is None and segments[-1][2][0][2] == g[2]:
+            segments[-1][2].append(g)
+        else:
+            segments.append((None, None, [g], None, None))
+    return segments
 
 
-def _port_at(comp, index: int) -> str:
-    for name, sl in comp.output_slices.items():
-        if sl.start <= index < sl.stop:
-            elems = comp.outputs[name].elements
-            return elems[index - sl.start]
-    return f"#{index}"
-
-
-def _describe_inputs(comp) -> str:
-    parts = []
-    for name, sl in comp.input_slices.items():
-        vals = comp.u[sl]
-        parts.append(f"{name}={vals[0]:.6g}" if len(vals) == 1 else
-                     f"{name}=[{', '.join(f'{v:.6g}' for v in vals)}]")
-    return ", ".join(parts) or "none"
+def _indices(comp, outputs) -> list:
+    return [i for o in outputs for i in range(comp.output_slices[o].start,
+                                              comp.output_slices[o].stop)]

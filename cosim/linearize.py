@@ -87,7 +87,7 @@ def _apply_point(system, engine, point, t, states) -> float:
             continue
         eq = comp.block.equations
         groups = layout(eq.states, comp.block.state_slices)
-        x = comp.x
+        x = np.array(comp.x, dtype=float)
         if isinstance(point, SystemPoint) and cname in point.states:
             x = fill_vector(cname, "state", groups, x, point.states[cname])
         elif isinstance(point, np.ndarray) and eq.states:
@@ -121,7 +121,8 @@ def component_linearization(comp, t: float, parameters: Sequence[str] = (), rel_
                             time_step=1e-4):
     """StateSpace of one component at its current state and inputs, and the method used."""
     if isinstance(comp, BlockComponent):
-        sys = linearize_block(comp.block, OperatingPoint(t, comp.x, comp.u),
+        sys = linearize_block(comp.block, OperatingPoint(t, np.array(comp.x, dtype=float),
+                                                             np.array(comp.u, dtype=float)),
                               parameters=parameters)
         return sys, "symbolic"
     if parameters:
@@ -152,12 +153,12 @@ def finite_difference_jacobians(comp, t, rel_step=1e-6, time_step=1e-4):
     elif not (isinstance(x0, np.ndarray) and x0.ndim == 1 and x0.dtype.kind == "f"):
         raise LinearizationError(f"{comp.name}: provides no jacobians() and get_state() is not a "
                                  f"state vector ({type(x0).__name__}); cannot linearize it")
-    x0, u0 = x0.copy(), comp.u.copy()
+    x0, u0 = x0.copy(), np.array(comp.u, dtype=float)
     has_rates = callable(getattr(comp, "derivatives", None))
     method = "finite differences" + ("" if has_rates or not x0.size else " of steps")
 
     def rates(x, u):
-        comp.u[:] = u
+        comp.u[:] = u.tolist()
         if has_rates:
             return np.asarray(comp.derivatives(t, x), dtype=float)
         ends = []
@@ -170,9 +171,9 @@ def finite_difference_jacobians(comp, t, rel_step=1e-6, time_step=1e-4):
     def outputs(x, u):
         if x.size:
             comp.set_state(x.copy())
-        comp.u[:] = u
+        comp.u[:] = u.tolist()
         comp.evaluate(t)
-        return comp.y.copy()
+        return np.array(comp.y, dtype=float)
 
     def jac(fn, at, other, first):
         cols = []
@@ -194,7 +195,7 @@ def finite_difference_jacobians(comp, t, rel_step=1e-6, time_step=1e-4):
     finally:
         if x0.size:
             comp.set_state(x0)
-        comp.u[:] = u0
+        comp.u[:] = u0.tolist()
         comp.evaluate(t)
     return (A.reshape(n, n), B.reshape(n, u0.size), C.reshape(p, n), D.reshape(p, u0.size)), method
 
@@ -290,7 +291,7 @@ def linearize_system(system, point=None, *, t: Optional[float] = None,
         _restore(system, saved)
 
     index = {c: i for i, c in enumerate(system.components)}
-    n_in = {c: system.components[c].u.size for c in system.components}
+    n_in = {c: len(system.components[c].u) for c in system.components}
     connections = []
     for con in system.connections:
         src, dst = con.source_ref, con.target_ref
@@ -362,7 +363,7 @@ def trim_system(system, point=None, *, t: Optional[float] = None, states: Mappin
         z = solve_trim(system.name, residual, X0[spots], [n for *_, n in targets], tol)
         X = X0.copy()
         X[spots] = z
-        engine._scatter(X)
+        engine._scatter(X.tolist())
         return SystemPoint(t0, _snapshot(system), {"trimmed": list(free)})
     finally:
         _restore(system, saved)

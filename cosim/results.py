@@ -36,23 +36,27 @@ class Recorder:
         self.names = names
         self._getters = getters
         self._dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
+        self._width = len(names) + 1
         self._allocate(max(int(capacity), 1))
         self._n = 0
 
     def _allocate(self, capacity: int) -> None:
         self._result = np.empty(capacity, dtype=self._dtype)
-        self._rows = self._result.view(np.float64).reshape(capacity, len(self.names) + 1)
+        self._capacity = capacity
+        # a flat float view: item assignment on a memoryview is the cheapest way in
+        self._flat = memoryview(self._result.view(np.float64))
 
     def record(self, t: float) -> None:
-        if self._n == len(self._result):  # only if the clock's estimate was short
+        n = self._n
+        if n == self._capacity:  # only if the clock's estimate was short
             old = self._result
             self._allocate(2 * len(old))
             self._result[: len(old)] = old
-        row = self._rows[self._n]
-        row[0] = t
-        for j, get in enumerate(self._getters, start=1):
-            row[j] = get()
-        self._n += 1
+        flat, k = self._flat, n * self._width
+        flat[k] = t
+        for j, get in enumerate(self._getters, start=k + 1):
+            flat[j] = get()
+        self._n = n + 1
 
     def result(self) -> np.ndarray:
         if self._n == len(self._result):

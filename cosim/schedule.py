@@ -130,8 +130,16 @@ def build_schedule(components: dict, connections: list, allow_loops: bool = Fals
     order = sorted(grouped, key=lambda k: (k[0], k[1], list(components).index(k[2])))
     groups = [grouped[k] for k in order]
 
-    first_level = {}
-    for (lvl, _, cname) in order:
+    # Gauss-Seidel order: by the level of a component's first output that others read, so an
+    # unconnected output (a diagnostic with no inputs) does not pull its component forward.
+    read = {tuple(con.source) for con in connections}
+    first_level, any_level = {}, {}
+    for key in order:
+        lvl, _, cname = key
+        any_level.setdefault(cname, lvl)
+        if any((cname, port) in read for port in grouped[key].outputs):
+            first_level.setdefault(cname, lvl)
+    for cname, lvl in any_level.items():
         first_level.setdefault(cname, lvl)
     names = list(components)
     step_order = sorted(names, key=lambda c: (first_level.get(c, float("inf")), names.index(c)))

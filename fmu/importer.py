@@ -4,8 +4,13 @@
 through fmpy's FMU classes and returns an :class:`FMUComponent`: ports, parameters, units and
 feedthrough as a native block has them, so the master wires, checks and schedules it alike.
 
-* Co-simulation FMUs step over the master's macro step (``doStep``). A Discard is retried
-  from the restored FMU state with 2, 4, ... substeps, at most ``max_discard_retries`` times.
+* Co-simulation FMUs step over the master's macro step (``doStep``). A Discard stops the run
+  with :class:`FMUDiscardError`; with ``max_discard_retries`` > 0 it is retried from the FMU
+  state saved before the step with 2, 4, ... substeps. Saving that state costs a
+  get/free-FMUstate pair on every step, so retrying is asked for, not the default.
+* Inputs, outputs and doStep go through :mod:`fmu.fmi_calls` (buffers built once). An input
+  is written only when its value changed, and a co-simulation FMU's outputs are read again
+  only after a step or a new input: in between they cannot change.
 * Model-exchange FMUs are integrated here over the macro step with classical RK4 on
   ``substeps`` equal steps (the inputs held, as for native blocks). State events are located by
   bisection on the sign change of the event indicators (to ``event_tolerance`` seconds), time
@@ -34,9 +39,10 @@ from fmpy.fmi1 import FMICallException
 from fmpy.model_description import ValidationError
 
 from blocks.ports import REAL, ParameterError, PortError
-from cosim.component import Component, first_non_finite
+from cosim.component import Component, as_slice, first_non_finite
 from cosim.results import NonFiniteError
 
+from .fmi_calls import ValueChannel, do_step
 from .import_errors import (EventIterationError, FMUDiscardError, FMUError, FMUFileNotFoundError,
                             FMULoadError, FMUTerminatedError, status_name)
 from .import_variables import KINDS, build_feedthrough, build_parameters, build_ports
@@ -49,14 +55,14 @@ _LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.INFO, 3: logging.ERR
 
 
 def load(path, name: Optional[str] = None, *, kind: Optional[str] = None, substeps: int = 1,
-         max_discard_retries: int = 6, event_tolerance: float = 1e-12,
+         max_discard_retries: int = 0, event_tolerance: float = 1e-12,
          logging_on: bool = False, validate: bool = True,
          strip_prefix: str = "") -> "FMUComponent":
     """Load an FMU as a component.
 
     name: instance name (default: the model name). kind: 'cs' or 'me' (default: co-simulation
     if the FMU supports it). substeps: RK4 steps per macro step (model exchange).
-    max_discard_retries: halvings of the step after a Discard. event_tolerance [s]: width of
+    max_discard_retries: halvings of the step after a Discard (0: a Discard is an error). event_tolerance [s]: width of
     the final bracket of a located state event. logging_on: ask the FMU for debug logging.
     strip_prefix: removed from input/output variable names before they become port names
     (``load(p, strip_prefix="motor.")`` turns ``motor.tau_cmd[1..2]`` into port ``tau_cmd``).
@@ -187,7 +193,7 @@ class _LogSink:
 class FMUComponent(Component):
     """An FMU instance driven by the master. See :func:`load`."""
 
-    def __init__(self, path, name=None, *, kind=None, substeps=1, max_discard_retries=6,
+    def __init__(self, path, name=None, *, kind=None, substeps=1, max_discard_retries=0,
                  event_tolerance=1e-12, logging_on=False, validate=True, strip_prefix=""):
         self.path = Path(path)
         md = read_description(self.path, validate)
@@ -218,10 +224,16 @@ class FMUComponent(Component):
         self.feedthrough = build_feedthrough(md, self.outputs, self._out_signals,
                                              self._in_signals, owner)
         self.variables = {v.name: v for v in md.modelVariables}
-        self.u = np.zeros(sum(p.shape for p in self.inputs.values()))
+        self.u = [0.0] * sum(p.shape for p in self.inputs.values())
         for pname, port in self.inputs.items():
-            self.u[self.input_slices[pname]] = port.start
-        self.y = np.zeros(sum(p.shape for p in self.outputs.values()))
+            if port.start is not None:
+                self.u[self.input_slices[pname]] = [float(v) for v in port.start]
+        self.y = [0.0] * sum(p.shape for p in self.outputs.values())
+        self._step = None  # the direct doStep call (fmu.fmi_calls.do_step)
+        self._u_sent = None  # the inputs as last written to the FMU (None: unknown)
+        self._in_plan, self._in_last = None, []
+        self._out_plans: dict = {}  # ports (None: all) -> [(channel, signals)], built on use
+        self._fresh_outputs: set = set()  # output ports read since the FMU last changed
         self.display_units = {s.port: s.unit.display_units for s in
                               self._in_signals + self._out_signals if s.unit.display_units}
         self._start_values: dict[str, float] = {}
@@ -252,6 +264,9 @@ class FMUComponent(Component):
         self._fmu = self._open_binary(md)
         self._finalizer = weakref.finalize(self, _release, self._fmu, self._unzipdir)
         self._instantiate()
+        self._input_plan()  # its channels need the instance
+        if self.kind == "cs":
+            self._step = do_step(self._fmu, self.fmi_version)
 
     # -- loading ---------------------------------------------------------------------------------
     def _choose_kind(self, md, kind):
@@ -389,60 +404,118 @@ class FMUComponent(Component):
             return by_type
         return group(self._in_signals), group(self._out_signals)
 
+    def _channel(self, fmi_type: str, op: str, vrs) -> ValueChannel:
+        """A direct Get/Set ('Get' or 'Set') of variables of one FMI type."""
+        name = fmi_type if self.fmi_version == 3 else {"Enumeration": "Integer"}.get(fmi_type,
+                                                                                  fmi_type)
+        if self.fmi_version == 3:
+            name = {"Enumeration": "Int64"}.get(name, name)
+        return ValueChannel(self._fmu, f"fmi{self.fmi_version}{op}{name}", vrs)
+
     def _input_plan(self):
-        """Per FMI type: setter, converter, buffer indices, unit offset/scale, value references,
-        and the values last written (None: unknown), built once per instance."""
-        if getattr(self, "_in_plan", None) is None:
+        """Per FMI type: (real?, where in u (slice or indices), unit scales or None for
+        identity, unit offsets, converter, channel, signals), built after instantiation."""
+        if self._in_plan is None:
             plan = []
             for fmi_type, signals in self._io[0].items():
-                _, setter, conv = self._accessors(fmi_type)
-                plan.append(dict(
-                    real=signals[0].kind == REAL, setter=setter, conv=conv, signals=signals,
-                    index=np.array([s.index for s in signals]),
-                    offset=np.array([s.unit.offset for s in signals]),
-                    scale=np.array([s.unit.scale for s in signals]),
-                    vrs=[s.vr for s in signals], last=None))
-                plan[-1]["identity"] = bool(np.all(plan[-1]["offset"] == 0)
-                                            and np.all(plan[-1]["scale"] == 1))
+                _, _, conv = self._accessors(fmi_type)
+                index = [s.index for s in signals]
+                scale = [s.unit.scale for s in signals]
+                offset = [s.unit.offset for s in signals]
+                identity = all(o == 0 for o in offset) and all(k == 1 for k in scale)
+                plan.append((signals[0].kind == REAL, as_slice(index) or index,
+                             None if identity else scale, offset, conv,
+                             self._channel(fmi_type, "Set", [s.vr for s in signals]), signals))
             self._in_plan = plan
+            self._in_last = [None] * len(plan)  # values last written per group (None: unknown)
         return self._in_plan
 
     def _forget_written_inputs(self):
         """After reset or a restored FMU state the FMU's inputs are no longer what we wrote."""
-        for group in getattr(self, "_in_plan", None) or ():
-            group["last"] = None
+        self._in_last = [None] * len(self._in_plan or ())
+        self._u_sent = None
+        self._fresh_outputs.clear()
 
     def _write_inputs(self, t, discrete=True):
         """Inputs u to the FMU; ``discrete=False`` skips Integer/Boolean inputs (a model-exchange
         FMU takes those only in event mode). A group whose values did not change since the last
         write is not sent again: the FMU keeps its inputs (FMI 2.0 3.2.3 / FMI 3.0 2.2.6)."""
-        for group in self._input_plan():
-            if not discrete and not group["real"]:
+        u = self.u
+        if discrete and u == self._u_sent:  # the common case, one comparison of two lists
+            return
+        last, sent = self._in_last, False
+        for k, (real, where, scale, offset, conv, channel, signals) in enumerate(self._in_plan):
+            if not (discrete or real):
                 continue
-            raw = self.u[group["index"]]
-            values = (raw if group["identity"] else (raw - group["offset"]) / group["scale"]).tolist()
-            if values == group["last"]:  # plain lists: far cheaper than numpy for a few values
+            values = u[where] if where.__class__ is slice else [u[i] for i in where]
+            if scale is not None:
+                values = [(v - o) / c for v, o, c in zip(values, offset, scale)]
+            if values == last[k]:
                 continue
-            if not all(map(math.isfinite, values)):
-                s = group["signals"][first_non_finite(np.array(values))]
+            if not math.isfinite(sum(values)):
+                s = signals[first_non_finite(values)]
                 raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
-                                     f"{s.variable.name!r}) is {self.u[s.index]} at "
+                                     f"{s.variable.name!r}) is {u[s.index]} at "
                                      f"t = {t:.9g} s", time=t, component=self.name)
-            conv = group["conv"]
-            sent = [conv(round(v)) for v in values] if conv is int else \
-                (values if conv is float else [conv(v) for v in values])
-            self._call(t, group["setter"], group["vrs"], sent)
-            group["last"] = values
+            channel.values[:] = values if conv is float else \
+                [conv(round(v)) if conv is int else conv(v) for v in values]
+            status = channel.call()
+            if status:
+                self._check(t, channel.function, status)
+            last[k] = values
+            sent = True
+        if sent:
+            self._fresh_outputs.clear()
+        if discrete:
+            self._u_sent = u[:]
+
+    def _output_plan(self, ports) -> list:
+        """[(channel, output indices, unit scales or None, unit offsets, real?)] per FMI type
+        for ``ports`` (a tuple of port names; None: every output)."""
+        plan = []
+        for fmi_type, signals in self._io[1].items():
+            chosen = [s for s in signals if ports is None or s.port in ports]
+            if chosen:
+                scale = [s.unit.scale for s in chosen]
+                offset = [s.unit.offset for s in chosen]
+                identity = all(k == 1 for k in scale) and all(o == 0 for o in offset)
+                plan.append((self._channel(fmi_type, "Get", [s.vr for s in chosen]),
+                             [s.index for s in chosen], None if identity else scale, offset,
+                             chosen[0].kind == REAL))
+        self._out_plans[ports] = plan
+        return plan
 
     def _read_outputs(self, t, ports=None):
-        for fmi_type, signals in self._io[1].items():
-            chosen = signals if ports is None else [s for s in signals if s.port in ports]
-            if not chosen:
-                continue
-            getter, _, _ = self._accessors(fmi_type)
-            values = self._call(t, getter, [s.vr for s in chosen])
-            for s, v in zip(chosen, values):
-                self.y[s.index] = s.unit.scale * float(v) + s.unit.offset
+        """Outputs of ``ports`` (a tuple; None: all) into y, unless unchanged since read."""
+        fresh = self._fresh_outputs
+        if fresh and (ports in fresh or None in fresh):
+            return
+        plan = self._out_plans.get(ports) or self._output_plan(ports)
+        y = self.y
+        for channel, index, scale, offset, real in plan:
+            status = channel.call()
+            if status:
+                self._check(t, channel.function, status)
+            if scale is not None:
+                for i, v, k, o in zip(index, channel.values, scale, offset):
+                    y[i] = k * v + o
+            elif real:  # ctypes doubles come out as Python floats
+                for i, v in zip(index, channel.values):
+                    y[i] = v
+            else:
+                for i, v in zip(index, channel.values):
+                    y[i] = float(v)
+        if self.kind == "cs":  # a model-exchange FMU's outputs move with time and states
+            fresh.add(ports)
+
+    def _check(self, t, call: str, status: int) -> None:
+        """Report a Warning; raise the typed error of Discard, Error or Fatal."""
+        if status == 0:
+            return
+        if status == _WARNING:
+            self._sink.on_warning(call)
+            return
+        raise self._failure(call, status, t)
 
     def get_variable(self, vname: str) -> float:
         """Current value of any FMU variable by name (FMU units)."""
@@ -492,13 +565,24 @@ class FMUComponent(Component):
     def _exit_initialization(self, t):
         self._write_inputs(t)
         self._call(t, self._fmu.exitInitializationMode)
+        self._fresh_outputs.clear()
         if self.kind == "me":
             self._event_iteration(t, enter=False, initial=True)
             self._last_discrete = self._discrete_inputs()
         self._mode = "running"
 
     def evaluate(self, t, outputs=None):
-        continuous = self.kind == "me" and self._mode == "running"
+        if outputs is not None and outputs.__class__ is not tuple:
+            outputs = tuple(outputs)  # hashable: the key of the output plans
+        if self.kind == "cs":
+            if self.u != self._u_sent:
+                self._write_inputs(t)
+            fresh = self._fresh_outputs
+            if fresh and (outputs in fresh or None in fresh):
+                return False  # unchanged since read (and checked)
+            self._read_outputs(t, outputs)
+            return True
+        continuous = self._mode == "running"
         self._write_inputs(t, discrete=not continuous)
         if continuous:
             self._set_point(t, self._x)
@@ -514,8 +598,13 @@ class FMUComponent(Component):
             raise FMUError(self.name, "do_step", _ERROR, t, list(self.fmu_log),
                            f"the FMU is {self._mode}, not running (call setup first)")
         if self.kind == "cs":
-            self._write_inputs(t)
-            self._cs_advance(t, h)
+            if self.u != self._u_sent:
+                self._write_inputs(t)
+            if self.max_discard_retries:
+                self._cs_advance(t, h)
+            else:  # the hot path: straight to doStep
+                self._fresh_outputs.clear()
+                self._cs_step(t, h)
         else:
             if self._discrete_inputs() != self._last_discrete:
                 # a changed Integer/Boolean input is an event for a model-exchange FMU
@@ -563,6 +652,11 @@ class FMUComponent(Component):
 
     # -- co-simulation ---------------------------------------------------------------------------
     def _cs_advance(self, t, h):
+        """doStep over [t, t + h]; with max_discard_retries, a Discard is retried from the
+        state saved before the step with 2, 4, ... substeps."""
+        self._fresh_outputs.clear()
+        if not self.max_discard_retries:
+            return self._cs_step(t, h)
         snapshot = self.get_state() if self.can_get_set_state else None
         try:
             n = 1
@@ -601,24 +695,34 @@ class FMUComponent(Component):
                 snapshot.free()
 
     def _cs_step(self, t, h):
-        f = self._fmu
+        step, t_arg, h_arg, flags = self._step
+        t_arg.value, h_arg.value = t, h
+        status = step()
+        if status or flags is not None:
+            self._judge_step(t, h, status)
+
+    def _judge_step(self, t, h, status):
+        """A doStep that did not simply succeed: report or raise what it said."""
         call = "fmi2DoStep" if self.fmi_version == 2 else "fmi3DoStep"
-        try:
-            if self.fmi_version == 2:
-                f.doStep(t, h)
-                terminate = False
-            else:
-                _, terminate, early, last = f.doStep(t, h)
-                if early and last < t + h:
-                    raise FMUError(self.name, call, _ERROR, t, list(self.fmu_log),
-                                   f"returned early at t = {last:.9g} s, which was not allowed")
-        except FMICallException as err:
-            if err.status == _DISCARD and self.fmi_version == 2 and self._fmi2_terminated():
-                raise FMUTerminatedError(self.name, call, t, list(self.fmu_log)) from None
-            raise self._failure(err.function, err.status, t,
-                                f"step [{t:.9g}, {t + h:.9g}] s") from None
-        if terminate:
-            raise FMUTerminatedError(self.name, call, t + h, list(self.fmu_log))
+        if status == _DISCARD and self.fmi_version == 2 and self._fmi2_terminated():
+            raise FMUTerminatedError(self.name, call, t, list(self.fmu_log))
+        if status == _DISCARD and not self.max_discard_retries:
+            raise FMUDiscardError(self.name, call, _DISCARD, t, list(self.fmu_log),
+                                  f"step [{t:.9g}, {t + h:.9g}] s not retried: load the FMU "
+                                  f"with max_discard_retries > 0 to retry it from its saved "
+                                  f"state with smaller substeps")
+        if status not in (0, _WARNING):
+            raise self._failure(call, status, t, f"step [{t:.9g}, {t + h:.9g}] s")
+        if status == _WARNING:
+            self._sink.on_warning(call)
+        flags = self._step[3]
+        if flags is not None:
+            terminate, early, last = (f.value for f in flags)
+            if early and last < t + h:
+                raise FMUError(self.name, call, _ERROR, t, list(self.fmu_log),
+                               f"returned early at t = {last:.9g} s, which was not allowed")
+            if terminate:
+                raise FMUTerminatedError(self.name, call, t + h, list(self.fmu_log))
 
     def _fmi2_terminated(self) -> bool:
         from fmpy.fmi2 import fmi2Terminated
@@ -833,17 +937,17 @@ class FMUComponent(Component):
 
     def _finite_differences(self, t, ins, outs, A, B, C, D):
         rows = [s.index for s in outs]
-        x0, u0 = self._x.copy(), self.u.copy()
+        x0, u0 = self._x.copy(), np.array(self.u, dtype=float)
 
         def evaluate(x, u):
-            self.u[:] = u
+            self.u[:] = u.tolist()
             self._write_inputs(t)
             if self.kind == "me":
                 dx = self._derivatives(t, x)
             else:
                 dx = np.zeros(0)
             self._read_outputs(t)
-            return dx, self.y[rows].copy()
+            return dx, np.array([self.y[i] for i in rows])
 
         try:
             for i in range(self.nx):
@@ -864,7 +968,7 @@ class FMUComponent(Component):
                 B[:, j] = (fp - fm) / (2 * step)
                 D[rows, j] = (gp - gm) / (2 * step)
         finally:
-            self.u[:] = u0
+            self.u[:] = u0.tolist()
             self._write_inputs(t)
             if self.kind == "me":
                 self._set_point(t, x0)

@@ -227,6 +227,22 @@ def test_gain_matches_fmpy(test_fmus, version):
     assert np.allclose(ours["gain.L_inch"], ref["L_inch"] * 0.0254, rtol=1e-14)
 
 
+@pytest.mark.parametrize("version", VERSIONS)
+def test_outputs_are_read_again_only_after_a_step_or_a_new_input(test_fmus, version):
+    g = fmu.load(test_fmus[f"gain{version}"], "g")
+    g.set_parameters(k=2.0)
+    g.setup(0.0)
+    g.u[g.input_slices["u"]] = [1.0]
+    g.u[g.input_slices["enable"]] = [1.0]
+    assert g.evaluate(0.0, ("y",)) is True and g.y[g.output_slices["y"]] == [2.0]
+    assert g.evaluate(0.0, ("y",)) is False  # nothing changed: no get call
+    g.u[g.input_slices["u"]] = [3.0]
+    assert g.evaluate(0.0, ("y",)) is True and g.y[g.output_slices["y"]] == [6.0]
+    g.do_step(0.0, 0.01)
+    assert g.evaluate(0.01, ("y",)) is True  # a step may change any output
+    assert g.evaluate(0.01) is True and g.evaluate(0.01, ["y", "T"]) is False
+
+
 def test_native_length_converts_into_fmu_mm_input(test_fmus):
     s = System("units")
     s.add(Length("len"))
@@ -291,8 +307,8 @@ def test_rerun_gives_identical_results(test_fmus):
 
 
 # -- status handling -------------------------------------------------------------------------------
-def integrator_run(path, stop=1.0, step=0.01, **parameters):
-    comp = fmu.load(path, "int")
+def integrator_run(path, stop=1.0, step=0.01, retries=0, **parameters):
+    comp = fmu.load(path, "int", max_discard_retries=retries)
     comp.set_parameters(**parameters)
     s = System("status")
     s.add(comp)
@@ -303,14 +319,25 @@ def integrator_run(path, stop=1.0, step=0.01, **parameters):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_discard_is_retried_with_smaller_steps(test_fmus, version):
     # steps longer than 3 ms are discarded: 10 ms macro steps need 4 substeps of 2.5 ms
-    _, _, run = integrator_run(test_fmus[f"integrator{version}"], stop=0.2, max_step=0.003)
+    _, _, run = integrator_run(test_fmus[f"integrator{version}"], stop=0.2, retries=6,
+                               max_step=0.003)
     r = run()
     assert np.allclose(r["int.x"], 2.0 * r["time"], rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+def test_discard_without_retries_stops_with_a_hint(test_fmus, version):
+    _, _, run = integrator_run(test_fmus[f"integrator{version}"], stop=0.2, max_step=0.003)
+    with pytest.raises(FMUDiscardError, match="max_discard_retries > 0") as info:
+        run()
+    assert info.value.time == 0.0 and "exceeds max_step=0.003" in str(info.value)
+    assert len(info.value.result) == 1  # the start point, kept
+
+
+@pytest.mark.parametrize("version", VERSIONS)
 def test_persistent_discard_stops_at_last_good_time(test_fmus, version):
-    _, _, run = integrator_run(test_fmus[f"integrator{version}"], fail_time=0.5, fail_mode=1)
+    _, _, run = integrator_run(test_fmus[f"integrator{version}"], retries=6, fail_time=0.5,
+                               fail_mode=1)
     with pytest.raises(FMUDiscardError) as info:
         run()
     err = info.value
@@ -480,7 +507,7 @@ def test_model_exchange_jacobians(test_fmus, version, directional):
     comp.set_parameters(m=2.0, c=0.6, k=5.0)
     comp.provides_directional = directional and comp.provides_directional
     comp.setup(0.0)
-    comp.u[comp.input_slices["F"]] = 1.0
+    comp.u[comp.input_slices["F"]] = [1.0]
     A, B, C, D, method = comp.jacobians()
     assert method == ("directional" if directional else "finite-differences")
     tol = 1e-14 if directional else 1e-7

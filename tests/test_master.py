@@ -308,3 +308,67 @@ def test_unknown_engine_and_order_are_rejected():
         s.simulate(0, 1, 0.1, engine="fast")
     with pytest.raises(ValueError, match="order must be"):
         s.simulate(0, 1, 0.1, order="random")
+
+
+def test_gauss_seidel_order_ignores_unconnected_outputs():
+    class Probe(Block):
+        """y = k u with a diagnostic output that needs no input (it would come first)."""
+
+        def declare(self, eq):
+            u = eq.input("u")
+            eq.output("clock", eq.time, "s")
+            eq.output("y", -u)
+
+    s = System()
+    s.add(Probe("gain"))
+    s.add(Integrator("plant"))
+    s.connect("plant.y", "gain.u")
+    s.connect("gain.y", "plant.u")
+    assert build_schedule(s.components, s.connections).step_order == ["plant", "gain"]
+
+
+def test_unread_outputs_are_not_evaluated_but_recorded_ones_are():
+    class HalfBroken(Block):
+        """A good output and one that fails from t = 0.5 s on."""
+
+        def declare(self, eq):
+            eq.output("good", eq.time)
+            eq.output("bad", sp.sqrt(0.45 - eq.time))
+
+    def system():
+        s = System()
+        s.add(HalfBroken("h"))
+        return s
+
+    r = system().simulate(0, 1.0, 0.1, record=["h.good"])
+    assert len(r) == 11  # 'bad' feeds nothing and is not recorded: never evaluated
+    with pytest.raises(SimulationError, match=r"math domain error") as info:
+        system().simulate(0, 1.0, 0.1, record=["h.good", "h.bad"])
+    assert len(info.value.result) == 5  # 0 .. 0.4 s, before sqrt(0.45 - t) fails
+
+
+def test_block_outputs_are_not_recomputed_for_the_same_arguments():
+    s = System()
+    s.add(Gain("g", k=2.0))
+    comp = s["g"]
+    comp.u[:] = [1.5]
+    assert comp.evaluate(0.0, ("y",)) is True and comp.y == [3.0]
+    assert comp.evaluate(0.0, ("y",)) is False  # same t, x, u, p
+    comp.u[:] = [2.0]
+    assert comp.evaluate(0.0, ("y",)) is True and comp.y == [4.0]
+    comp.set_parameters(k=3.0)
+    assert comp.evaluate(0.0, ("y",)) is True and comp.y == [6.0]
+    assert comp.evaluate(0.1, ("y",)) is True  # another time
+
+
+def test_overlapping_output_subsets_never_serve_stale_values():
+    s = System()
+    s.add(Vector("v"))
+    comp = s["v"]
+    comp.u[:] = [1.0, 1.0]
+    comp.evaluate(0.0)  # all outputs at u = (1, 1)
+    comp.u[:] = [5.0, 5.0]
+    comp.evaluate(0.0, ("y",))  # y rewritten at u = (5, 5)
+    comp.u[:] = [1.0, 1.0]
+    assert comp.evaluate(0.0) is True  # back at u = (1, 1): y must be rewritten
+    assert comp.y[:2] == [2.0, 3.0]

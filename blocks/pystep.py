@@ -1,0 +1,81 @@
+"""One classical RK4 step of a block's state equations, generated as straight-line Python.
+
+The Python engine's hot path. ``rk4_step(f, ...)`` (cosim.component) calls the generated
+derivative function four times and builds the stage states as lists; here the derivative code
+is printed inline for each stage from the block's symbolic derivatives (one common-subexpression
+elimination, the same code in every stage), so a step allocates no intermediate lists and calls
+no Python function, and subexpressions of the held inputs and the parameters alone are computed
+once per step, not per stage. The stage arithmetic is that of ``rk4_step``; sums and products
+may be printed in another term order than lambdify's, so results agree with it to rounding.
+"""
+from __future__ import annotations
+
+import math
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+# the printer settings sympy.lambdify uses for modules="math"
+_PRINTER = dict(fully_qualified_modules=False, inline=True, allow_unknown_functions=True,
+                user_functions={})
+
+
+class _Printer(PythonCodePrinter):
+    """Prints the block's symbols under the step's variable names."""
+
+    def __init__(self, names: dict):
+        super().__init__(_PRINTER)
+        self._names = names
+
+    def _print_Symbol(self, expr):
+        return self._names.get(expr) or super()._print_Symbol(expr)
+
+
+def rk4_source(eq, name: str = "rk4") -> str:
+    """Source of ``name(t, x, u, p, h) -> list``: x after one RK4 step of h [s] from (t, x)
+    with u and p held, for the :class:`blocks.block.Equations` ``eq``."""
+    n = len(eq.state_symbols)
+    names = {eq.time: "tz"}
+    names.update({s: f"z{i}" for i, s in enumerate(eq.state_symbols)})
+    names.update({s: f"u{i}" for i, s in enumerate(eq.input_symbols)})
+    names.update({s: f"p{i}" for i, s in enumerate(eq.parameter_symbols)})
+    temps, reduced = sp.cse(list(eq.derivative_exprs))  # as lambdify(cse=True) does
+    printer = _Printer(names)
+    # Temporaries of inputs and parameters alone are the same in all four stages: computed once.
+    moving = {eq.time, *eq.state_symbols}
+    held, body = [], []
+    for sym, expr in temps:
+        line = f"    {printer.doprint(sym)} = {printer.doprint(expr)}"
+        if expr.free_symbols & moving:
+            moving.add(sym)
+            body.append(line)
+        else:
+            held.append(line)
+    lines = [f"def {name}(t, x, u, p, h):"]
+    for count, prefix, source in ((n, "s", "x"), (len(eq.input_symbols), "u", "u"),
+                                  (len(eq.parameter_symbols), "p", "p")):
+        if count:
+            lines.append(f"    [{', '.join(f'{prefix}{i}' for i in range(count))}] = {source}")
+    lines += held + ["    h2 = h / 2"]
+    stages = [("t", "s{i}"), ("t + h2", "s{i} + h2 * k1_{i}"), ("t + h2", "s{i} + h2 * k2_{i}"),
+              ("t + h", "s{i} + h * k3_{i}")]
+    for k, (time, state) in enumerate(stages, start=1):
+        lines.append(f"    tz = {time}")
+        lines += [f"    z{i} = {state.format(i=i)}" for i in range(n)]
+        lines += body
+        lines += [f"    k{k}_{i} = {printer.doprint(expr)}" for i, expr in enumerate(reduced)]
+    lines.append("    h6 = h / 6")
+    lines.append("    return [" + ", ".join(
+        f"s{i} + h6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})" for i in range(n)) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def rk4_function(eq):
+    """The compiled function of :func:`rk4_source` (math functions as lambdify's 'math')."""
+    namespace = {k: getattr(math, k) for k in dir(math) if not k.startswith("_")}
+    exec(compile(rk4_source(eq), f"<rk4 step of {len(eq.state_symbols)} states>", "exec"),
+         namespace)
+    return namespace["rk4"]
+
+
+__all__ = ["rk4_source", "rk4_function"]
