@@ -71,18 +71,24 @@ class Engine:
                                linear)
             else:
                 entries.append((src, s, d, linear))
-        return plan
+        # one element: copy by index, which allocates no list
+        return {target: [(src, s.start, d.start, linear) if s.stop - s.start == 1 else
+                         (src, s, d, linear) for src, s, d, linear in entries]
+                for target, entries in plan.items()}
 
     def pull_inputs(self, comp) -> None:
         """Copy the connected outputs into ``comp.u`` (with gain and offset)."""
         u = comp.u
         for src, s, d, linear in self._incoming[comp.name]:
-            u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1] for v in src.y[s]]
+            if linear is None:
+                u[d] = src.y[s]  # an element (int indices) or a port (slices)
+            elif s.__class__ is int:
+                u[d] = linear[0] * src.y[s] + linear[1]
+            else:
+                u[d] = [linear[0] * v + linear[1] for v in src.y[s]]
 
     def _evaluate_group(self, t, comp, outputs, idx, sl):
-        u = comp.u
-        for src, s, d, linear in self._incoming[comp.name]:  # pull_inputs, inlined: hot
-            u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1] for v in src.y[s]]
+        self.pull_inputs(comp)
         if comp.evaluate(t, outputs) is False:  # unchanged since computed (and checked)
             return
         y = comp.y
@@ -224,12 +230,8 @@ class CosimEngine(Engine):
             for comp, _, _, _ in self._steps:
                 comp.do_step(t, h)
             return
-        incoming = self._incoming
         for comp, refresh, idx, sl in self._steps:
-            u = comp.u
-            for src, s, d, linear in incoming[comp.name]:  # pull_inputs, inlined: hot
-                u[d] = src.y[s] if linear is None else [linear[0] * v + linear[1]
-                                                        for v in src.y[s]]
+            self.pull_inputs(comp)
             comp.do_step(t, h)
             if refresh is not None and comp.evaluate(t_end, refresh) is not False:
                 # fresh outputs for the components stepped after this one

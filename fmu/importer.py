@@ -29,6 +29,7 @@ import shutil
 import weakref
 import zipfile
 from ctypes import POINTER, byref, c_double
+from operator import itemgetter
 from pathlib import Path
 from typing import Optional
 
@@ -413,8 +414,9 @@ class FMUComponent(Component):
         return ValueChannel(self._fmu, f"fmi{self.fmi_version}{op}{name}", vrs)
 
     def _input_plan(self):
-        """Per FMI type: (real?, where in u (slice or indices), unit scales or None for
-        identity, unit offsets, converter, channel, signals), built after instantiation."""
+        """Per FMI type: (real?, pick, unit scales or None for identity, unit offsets,
+        converter, channel, signals), built after instantiation. ``pick(u)`` takes the group's
+        values out of u: a list (a slice of u), a tuple (scattered indices) or a number (one)."""
         if self._in_plan is None:
             plan = []
             for fmi_type, signals in self._io[0].items():
@@ -423,9 +425,11 @@ class FMUComponent(Component):
                 scale = [s.unit.scale for s in signals]
                 offset = [s.unit.offset for s in signals]
                 identity = all(o == 0 for o in offset) and all(k == 1 for k in scale)
-                plan.append((signals[0].kind == REAL, as_slice(index) or index,
-                             None if identity else scale, offset, conv,
-                             self._channel(fmi_type, "Set", [s.vr for s in signals]), signals))
+                pick = itemgetter(as_slice(index) or index[0]) if len(index) == 1 or \
+                    as_slice(index) else itemgetter(*index)
+                plan.append((signals[0].kind == REAL, pick, None if identity else scale, offset,
+                             conv, self._channel(fmi_type, "Set", [s.vr for s in signals]),
+                             signals))
             self._in_plan = plan
             self._in_last = [None] * len(plan)  # values last written per group (None: unknown)
         return self._in_plan
@@ -443,45 +447,52 @@ class FMUComponent(Component):
         u = self.u
         if discrete and u == self._u_sent:  # the common case, one comparison of two lists
             return
-        last, sent = self._in_last, False
-        for k, (real, where, scale, offset, conv, channel, signals) in enumerate(self._in_plan):
-            if not (discrete or real):
+        last, plan, sent = self._in_last, self._in_plan, False
+        for k, group in enumerate(plan):
+            picked = group[1](u)
+            if picked == last[k] or not (discrete or group[0]):
                 continue
-            values = u[where] if where.__class__ is slice else [u[i] for i in where]
-            if scale is not None:
-                values = [(v - o) / c for v, o, c in zip(values, offset, scale)]
-            if values == last[k]:
-                continue
-            if not math.isfinite(sum(values)):
-                s = signals[first_non_finite(values)]
-                raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
-                                     f"{s.variable.name!r}) is {u[s.index]} at "
-                                     f"t = {t:.9g} s", time=t, component=self.name)
-            channel.values[:] = values if conv is float else \
-                [conv(round(v)) if conv is int else conv(v) for v in values]
-            status = channel.call()
-            if status:
-                self._check(t, channel.function, status)
-            last[k] = values
+            self._send(t, group, picked)
+            last[k] = picked
             sent = True
         if sent:
             self._fresh_outputs.clear()
         if discrete:
             self._u_sent = u[:]
 
+    def _send(self, t, group, picked) -> None:
+        """One input group's values (as ``pick`` took them from u) to the FMU."""
+        _, _, scale, offset, conv, channel, signals = group
+        values = picked if picked.__class__ is list else \
+            (list(picked) if picked.__class__ is tuple else [picked])
+        if scale is not None:
+            values = [(v - o) / c for v, o, c in zip(values, offset, scale)]
+        if not math.isfinite(sum(values)):
+            s = signals[first_non_finite(values)]
+            raise NonFiniteError(f"{self.name}: input {s.port} (FMU variable "
+                                 f"{s.variable.name!r}) is {self.u[s.index]} at "
+                                 f"t = {t:.9g} s", time=t, component=self.name)
+        channel.values[:] = values if conv is float else \
+            [conv(round(v)) if conv is int else conv(v) for v in values]
+        status = channel.call()
+        if status:
+            self._check(t, channel.function, status)
+
     def _output_plan(self, ports) -> list:
-        """[(channel, output indices, unit scales or None, unit offsets, real?)] per FMI type
-        for ``ports`` (a tuple of port names; None: every output)."""
+        """[(channel, output indices or their slice, unit scales or None, unit offsets, real?)]
+        per FMI type for ``ports`` (a tuple of port names; None: every output)."""
         plan = []
         for fmi_type, signals in self._io[1].items():
             chosen = [s for s in signals if ports is None or s.port in ports]
             if chosen:
+                index = [s.index for s in chosen]
                 scale = [s.unit.scale for s in chosen]
                 offset = [s.unit.offset for s in chosen]
                 identity = all(k == 1 for k in scale) and all(o == 0 for o in offset)
+                real = chosen[0].kind == REAL
                 plan.append((self._channel(fmi_type, "Get", [s.vr for s in chosen]),
-                             [s.index for s in chosen], None if identity else scale, offset,
-                             chosen[0].kind == REAL))
+                             (as_slice(index) if identity and real else None) or index,
+                             None if identity else scale, offset, real))
         self._out_plans[ports] = plan
         return plan
 
@@ -496,12 +507,11 @@ class FMUComponent(Component):
             status = channel.call()
             if status:
                 self._check(t, channel.function, status)
-            if scale is not None:
+            if index.__class__ is slice:  # real values, no unit change: one copy
+                y[index] = channel.values[:]
+            elif scale is not None:
                 for i, v, k, o in zip(index, channel.values, scale, offset):
                     y[i] = k * v + o
-            elif real:  # ctypes doubles come out as Python floats
-                for i, v in zip(index, channel.values):
-                    y[i] = v
             else:
                 for i, v in zip(index, channel.values):
                     y[i] = float(v)
