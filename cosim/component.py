@@ -140,21 +140,25 @@ class BlockComponent(Component):
         last = memo.get(outputs)
         if last is not None and last[0] == t and last[1] is p and last[2] == x and last[3] == u:
             return False
-        values = self._call(fn, t, x, u)
+        try:
+            values = fn(t, x, u, p)
+        except (OverflowError, ZeroDivisionError):  # see _call
+            values = self._ieee_call(fn, t, x, u)
         if contiguous is not None:
             self.y[contiguous] = values
         else:
             for i, v in zip(idx, values):
                 self.y[i] = v
-        for other in [k for k in memo if k != outputs and
-                      not self._group_functions[k][3].isdisjoint(written)]:
-            del memo[other]  # those outputs were overwritten with other arguments
+        if len(memo) > (last is not None):  # other subsets may share outputs just overwritten
+            for other in [k for k in memo if k != outputs and
+                          not self._group_functions[k][3].isdisjoint(written)]:
+                del memo[other]
         memo[outputs] = (t, p, x[:], u[:])
         return True
 
     def derivatives(self, t, x) -> list:
-        """dx/dt [state units/s] at (t, x) with the current inputs, as a list."""
-        return self._call(self._f, t, list(x), self.u)
+        """dx/dt [state units/s] at (t, x) (a list) with the current inputs, as a list."""
+        return self._call(self._f, t, x, self.u)
 
     def do_step(self, t, h):
         if not self._n_states:

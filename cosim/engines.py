@@ -49,7 +49,11 @@ class Engine:
         self._scheduled = [(self.components[g.component], g.outputs, g.loop)
                            for g in self.schedule.groups]
         self._all_groups = _merged(self._scheduled)
-        self._groups = self._all_groups  # what evaluate_outputs evaluates (see run)
+        self._groups = self._all_groups
+
+    def _use_groups(self, groups) -> None:
+        """What evaluate_outputs evaluates: every group, or those read in a run (see run)."""
+        self._groups = groups
 
     # -- signal flow -----------------------------------------------------------------------------
     def _gather_plan(self, system):
@@ -175,7 +179,7 @@ class Engine:
         clock = Clock(start, stop, step, output_interval)
         recorder, recorded = self._recorder(record, clock.n_outputs())
         # outputs nobody reads are not evaluated: an FMU's unread outputs cost a get call each
-        self._groups = self._read_groups(recorded)
+        self._use_groups(self._read_groups(recorded))
         t = clock.start
         try:
             self.setup(t)
@@ -199,7 +203,7 @@ class Engine:
             raise SimulationError(f"{self.system.name}: {type(err).__name__} at t = {t:.9g} s: "
                                   f"{err}", result=recorder.result(), time=t) from err
         finally:
-            self._groups = self._all_groups
+            self._use_groups(self._all_groups)
             for comp in self.components.values():
                 comp.terminate()
         return recorder.result()
@@ -256,6 +260,18 @@ class MonolithicEngine(Engine):
         for comp in self.blocks:
             self._spans.append((comp, slice(lo, lo + comp.block.n_states)))
             lo += comp.block.n_states
+        self._use_groups(self._all_groups)
+
+    def _use_groups(self, groups) -> None:
+        super()._use_groups(groups)
+        # A block whose last output group is evaluated after all its sources' groups has its
+        # final inputs already; the others pull again before their derivatives.
+        last = {}
+        for k, (comp, _, members, _, _) in enumerate(groups):
+            for c in [comp] if members is None else [m[0] for m in members]:
+                last[c.name] = k
+        self._repull = [b for b in self.blocks if b.name not in last or any(
+            last.get(src.name, len(groups)) >= last[b.name] for src, *_ in self._incoming[b.name])]
 
     def _scatter(self, X: list) -> None:
         for comp, span in self._spans:
@@ -268,7 +284,7 @@ class MonolithicEngine(Engine):
     def _rates(self, t, X: list) -> list:
         self._scatter(X)
         self.evaluate_outputs(t)
-        for comp in self.blocks:  # inputs pulled during output evaluation may predate later groups
+        for comp in self._repull:  # inputs pulled with an earlier group may predate later ones
             self.pull_inputs(comp)
         return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
 
