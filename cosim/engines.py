@@ -58,7 +58,8 @@ class Engine:
     # -- signal flow -----------------------------------------------------------------------------
     def _gather_plan(self, system):
         """Per target component, its connections as (source component, source slice, target
-        slice, (gain, offset) or None): a whole port moves as one slice copy (the hot path)."""
+        slice, (gain, offset) or None): a whole port, or consecutive ports, move as one slice
+        copy, a single element by index (the hot path)."""
         plan = {name: [] for name in self.components}
         for con in sorted(system.connections, key=lambda c: (c.target_ref.component,
                                                              c.target_ref.slice.start)):

@@ -37,17 +37,8 @@ class ValueChannel:
         self.values = (value_type * n)()
         size = c_size_t(n)
         n_values = (size,) if len(argtypes) == 5 else ()  # FMI 3.0 also passes nValues
-        #: () -> status: gets into / sets from ``values``
+        #: () -> status: fmiGet fills ``values``, fmiSet sends them (assign them first)
         self.call = partial(fn, instance, (vr_type * n)(*vrs), size, self.values, *n_values)
-
-    def get(self) -> tuple[int, list]:
-        """(status, values): the values as Python numbers, in the order of ``vrs``."""
-        status = self.call()
-        return status, self.values[:]
-
-    def set(self, values) -> int:
-        self.values[:] = values
-        return self.call()
 
 
 def do_step(fmu, fmi_version: int):
