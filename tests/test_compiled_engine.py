@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -149,6 +150,24 @@ def test_parameters_change_without_rebuild():
     assert np.max(np.abs(default["tracker.error[1]"] - compiled["tracker.error[1]"])) > 1e-6
 
 
+def test_copies_of_a_loop_share_one_stage_code_reindexed():
+    from benchmarks.growth import fleet
+    from fmu.codegen import FusedModel
+    system = fleet(3)  # three unconnected copies of the loop, components suffixed _0.._2
+    system.set_parameters("tracker_1", kp=60.0, kv=30.0)  # the copies differ in values only
+    system.set_parameters("brush_2", F_s=20.0)
+    source = FusedModel(system).sources()["sk_model.c"]
+    parts = [source[source.index(f"static void part{n}_stage("):] for n in range(3)]
+    bodies = [p[p.index("{"):p.index("\n}\n")] for p in parts]
+    assert bodies[0] != bodies[1]  # the same code at other indices
+    assert len({re.sub(r"\[\d+\]", "[]", b) for b in bodies}) == 1
+    record = [f"{c}_{i}.{v}" for i in range(3)
+              for c, v in (("platform", "position"), ("motor", "tau"), ("tracker", "error"))]
+    compiled = system.simulate(0, 0.5, 1e-3, engine="compiled", record=record)
+    assert_same(compiled, system.simulate(0, 0.5, 1e-3, engine="monolithic", record=record))
+    assert np.max(np.abs(compiled["tracker_0.error[1]"] - compiled["tracker_1.error[1]"])) > 1e-6
+
+
 def test_cache_on_disk_keyed_by_sources():
     system = duct_cleaning("reproduction")
     CompiledEngine(system)
@@ -217,4 +236,5 @@ def test_generated_c_comes_from_the_symbolic_equations():
     system.add(Sat("s"))
     source = FusedModel(system).sources()["sk_model.c"]
     assert "?" in source and ":" in source  # Piecewise became a conditional expression
-    assert "c0_out0" in source and "sk_eval_outputs" in source
+    assert "y0 = ((U[0] < -1.0) ? (-1.0)" in source and "void sk_stage(" in source
+    assert "c0_jac" in source  # the block's output Jacobians, for directional derivatives

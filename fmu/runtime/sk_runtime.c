@@ -52,21 +52,51 @@ int sk_reset(SkModel *m)
 #endif
 }
 
+/* SK_OK if every output is finite, else SK_NONFINITE, reporting the first that is not. The
+   quick test runs at every stage: a sum with a NaN or an infinity in it is never finite (a
+   finite sum can overflow: then the search finds nothing). Four partial sums keep the
+   additions independent. */
 static int check_outputs(SkModel *m, double t)
 {
-    for (int i = 0; i < SK_NY; i++) {
-        if (!isfinite(m->Y[i])) {
+    const double *y = m->Y;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i = 0;
+    for (; i + 4 <= SK_NY; i += 4) {
+        s0 += y[i]; s1 += y[i + 1]; s2 += y[i + 2]; s3 += y[i + 3];
+    }
+    for (; i < SK_NY; i++)
+        s0 += y[i];
+    if (isfinite((s0 + s1) + (s2 + s3)))
+        return SK_OK;
+    for (i = 0; i < SK_NY; i++) {
+        if (!isfinite(y[i])) {
             m->fail_kind = SK_FAIL_OUTPUT;
             m->fail_index = i;
             m->fail_time = t;
-            m->fail_value = m->Y[i];
+            m->fail_value = y[i];
             snprintf(m->msg, sizeof m->msg, "%s is %g at t = %.9g s", sk_var_name[sk_y_vr[i]],
-                     m->Y[i], t);
+                     y[i], t);
             return SK_NONFINITE;
         }
     }
     return SK_OK;
 }
+
+#if SK_NFMU == 0
+/* The stage at (t, x): outputs and connected inputs into m->Y and m->U, derivatives into dx;
+   SK_NONFINITE if an output is not finite. The time functions are those of the last stage if
+   it was at the same t (RK4's two midpoint stages; its last stage and the refresh after the
+   step, often). */
+static int stage(SkModel *m, double t, const double *x, double *dx)
+{
+    if (t != m->tf_time) { /* also when tf_time is NaN: none yet */
+        sk_time_functions(t, m->P, m->K, m->TF);
+        m->tf_time = t;
+    }
+    sk_stage(t, x, m->U, m->Y, m->P, m->K, m->TF, dx);
+    return check_outputs(m, t);
+}
+#endif
 
 int sk_outputs(SkModel *m, double t)
 {
@@ -74,10 +104,10 @@ int sk_outputs(SkModel *m, double t)
     int status = sk_mixed_outputs(m, t); /* native groups and nested FMUs, schedule order */
     if (status != SK_OK)
         return status;
-#else
-    sk_eval_outputs(t, m->X, m->U, m->Y, m->P);
-#endif
     return check_outputs(m, t);
+#else
+    return stage(m, t, m->X, m->DX); /* the derivatives at (time, X) come with the outputs */
+#endif
 }
 
 int sk_refresh(SkModel *m)
@@ -85,8 +115,13 @@ int sk_refresh(SkModel *m)
     int status;
     if (!m->dirty)
         return SK_OK;
-    if (!m->running)
+    if (!m->running) { /* parameters may still change: states and constants follow them */
         sk_start(m->P, m->X, m->U);
+#if SK_NFMU == 0
+        sk_constants(m->P, m->K);
+        m->tf_time = NAN;
+#endif
+    }
     status = sk_outputs(m, m->time);
     if (status == SK_OK)
         m->dirty = 0;
@@ -102,24 +137,11 @@ int sk_derivatives(SkModel *m)
     return SK_ERROR;
 }
 #else
-/* dx/dt at (t, x): all outputs in schedule order, then the inputs of stateful blocks. */
-static int stage(SkModel *m, double t, const double *x, double *dx)
-{
-    sk_eval_outputs(t, x, m->U, m->Y, m->P);
-    if (check_outputs(m, t) != SK_OK)
-        return SK_NONFINITE;
-    sk_pull_state_inputs(m->U, m->Y);
-    sk_state_derivatives(t, x, m->U, m->P, dx);
-    return SK_OK;
-}
-
 int sk_derivatives(SkModel *m)
 {
-    int status = sk_refresh(m), i;
+    int status = sk_refresh(m), i; /* it evaluates the derivatives with the outputs */
     if (status != SK_OK)
         return status;
-    sk_pull_state_inputs(m->U, m->Y);
-    sk_state_derivatives(m->time, m->X, m->U, m->P, m->DX);
     for (i = 0; i < SK_NX; i++) {
         if (!isfinite(m->DX[i])) {
             m->fail_kind = SK_FAIL_STATE;
@@ -180,7 +202,13 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
         for (k = 0; k < substeps; k++) {
             /* same operation order as cosim.component.rk4_step, so results agree to rounding */
             double tk = t + k * dt;
-            if (stage(m, tk, X, k1)) return SK_NONFINITE;
+            if (k == 0 && t == m->time) {
+                /* k1 = the derivatives at (time, X), which the refresh at the end of the
+                   previous step already evaluated (again only if an input changed since) */
+                int status = sk_refresh(m);
+                if (status != SK_OK) return status;
+                memcpy(k1, m->DX, sizeof(double) * SK_NX);
+            } else if (stage(m, tk, X, k1)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
             if (stage(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];

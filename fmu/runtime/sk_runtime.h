@@ -50,7 +50,12 @@ typedef struct {
     double X[SK_DIM(SK_NX)];
     double U[SK_DIM(SK_NU)];
     double Y[SK_DIM(SK_NY)];
-    double DX[SK_DIM(SK_NX)];    /* derivatives at (time, X), when asked for */
+    double DX[SK_DIM(SK_NX)];    /* derivatives at (time, X), evaluated with the outputs */
+    /* the parts of sk_stage that change less often than it is evaluated (no nested FMUs) */
+    double K[SK_DIM(SK_NK)];     /* constants: set by the refresh while not running; after
+                                    that, the parameters they come from are fixed */
+    double TF[SK_DIM(SK_NTF)];   /* time functions at time tf_time (NaN: none) */
+    double tf_time;
     /* RK4 work */
     double k1[SK_DIM(SK_NX)], k2[SK_DIM(SK_NX)], k3[SK_DIM(SK_NX)], k4[SK_DIM(SK_NX)];
     double xs[SK_DIM(SK_NX)];
@@ -62,9 +67,13 @@ typedef struct {
 } SkModel;
 
 /* generated (sk_model.c) */
-void sk_eval_outputs(double t, const double *X, double *U, double *Y, const double *P);
-void sk_pull_state_inputs(double *U, const double *Y);
-void sk_state_derivatives(double t, const double *X, const double *U, const double *P, double *DX);
+/* models without nested FMUs: the constants (functions of fixed parameters only), the time
+   functions (of time and fixed parameters only) and the outputs, connected inputs and state
+   derivatives at (t, X) */
+void sk_constants(const double *P, double *K);
+void sk_time_functions(double t, const double *P, const double *K, double *TF);
+void sk_stage(double t, const double *X, double *U, double *Y, const double *P, const double *K,
+              const double *TF, double *DX);
 void sk_start(const double *P, double *X, double *U);
 void sk_directional(double t, const double *X, double *U, const double *P, const double *Y,
                     const double *dX, double *dU, double *dY, double *C, double *D);
