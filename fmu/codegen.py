@@ -135,6 +135,12 @@ class FusedModel:
             np_ += len(b.equations.parameters)
             nx, nu, ny = nx + b.n_states, nu + b.n_inputs, ny + b.n_outputs
         self.n_block_params, self.NX, self.NU, self.NY = np_, nx, nu, ny
+        # flat U / Y index -> its component's layout (asked per element: a scan is O(N^2))
+        self._owner = {"u_off": {}, "y_off": {}}
+        for lay in self.layouts.values():
+            for attr, size in (("u_off", lay.block.n_inputs), ("y_off", lay.block.n_outputs)):
+                start = getattr(lay, attr)
+                self._owner[attr].update(dict.fromkeys(range(start, start + size), lay))
         self._inputs_of_elements(exposed_inputs)
         self.NP = self.n_block_params + len(self.fixed) + 1
         self.p_step = self.NP - 1
@@ -317,11 +323,10 @@ class FusedModel:
 
     def _layout_of(self, attr, j) -> ComponentLayout:
         """The component whose slice of U ('u_off') or Y ('y_off') holds flat index j."""
-        for lay in self.layouts.values():
-            size = lay.block.n_inputs if attr == "u_off" else lay.block.n_outputs
-            if getattr(lay, attr) <= j < getattr(lay, attr) + size:
-                return lay
-        raise IndexError(f"{self.name}: no component holds {attr[0].upper()}[{j}]")
+        try:
+            return self._owner[attr][j]
+        except KeyError:
+            raise IndexError(f"{self.name}: no component holds {attr[0].upper()}[{j}]") from None
 
     def _element_ports(self, which):
         out = []
