@@ -103,6 +103,7 @@ class BlockComponent(Component):
 
     def setup(self, start_time: float) -> None:
         self.x = self.block.initial_state().tolist()
+        self._evaluated.clear()
 
     def _group(self, outputs):
         key = tuple(outputs) if outputs is not None else None
@@ -153,7 +154,10 @@ class BlockComponent(Component):
             for other in [k for k in memo if k != outputs and
                           not self._group_functions[k][3].isdisjoint(written)]:
                 del memo[other]
-        memo[outputs] = (t, p, x[:], u[:])
+        if math.isfinite(sum(values)):
+            memo[outputs] = (t, p, x[:], u[:])
+        else:  # computed again (and reported by the master's check) every time
+            memo.pop(outputs, None)
         return True
 
     def derivatives(self, t, x) -> list:

@@ -94,8 +94,20 @@ class Engine:
 
     def _evaluate_group(self, t, comp, outputs, idx, sl):
         self.pull_inputs(comp)
-        if comp.evaluate(t, outputs) is False:  # unchanged since computed (and checked)
-            return
+        self._evaluate(t, comp, outputs, idx, sl)
+
+    @staticmethod
+    def _evaluate(t, comp, outputs, idx, sl) -> None:
+        """``comp``'s outputs at t, checked finite; any failure names the component."""
+        try:
+            if comp.evaluate(t, outputs) is False:  # unchanged since computed (and checked)
+                return
+        except SimulationError:
+            raise
+        except Exception as err:
+            raise SimulationError(f"{comp.name}: {type(err).__name__} evaluating "
+                                  f"{', '.join(outputs or comp.outputs)} at t = {t:.9g} s: {err}",
+                                  time=t, component=comp.name) from err
         y = comp.y
         values = y[sl] if sl is not None else [y[i] for i in idx]
         if not isfinite(sum(values)):  # a finite sum: every value is finite (the hot path)
@@ -186,16 +198,12 @@ class Engine:
             self.setup(t)
             self.evaluate_outputs(t)
             recorder.record(t)
-            D, advance, evaluate, record = clock.D, self.advance, self.evaluate_outputs, \
-                recorder.record
-            first, every, last = clock.start_tick, clock.output_ticks, clock.stop_tick
             for tick, h_ticks in clock.macro_steps():
-                t, t_next = tick / D, (tick + h_ticks) / D  # as clock.time: one rounding
-                advance(t, h_ticks / D, t_next)
-                evaluate(t_next)
-                end = tick + h_ticks
-                if (end - first) % every == 0 or end == last:  # clock.is_output_tick, inlined
-                    record(t_next)
+                t, t_next = clock.time(tick), clock.time(tick + h_ticks)
+                self.advance(t, h_ticks / clock.D, t_next)
+                self.evaluate_outputs(t_next)
+                if clock.is_output_tick(tick + h_ticks):
+                    recorder.record(t_next)
         except SimulationError as err:
             err.result = recorder.result()
             err.time = t if err.time is None else err.time
@@ -218,32 +226,47 @@ class CosimEngine(Engine):
         order = self.schedule.step_order
         # Gauss-Seidel refreshes a component's outputs after its step only where a component
         # stepped after it reads them; everything is re-evaluated at t + h anyway.
-        self._steps = []
+        self._read_later = {}
         for k, name in enumerate(order):
             later = set(order[k + 1:])
-            ports = sorted({c.source_ref.port for c in system.connections
-                            if c.source_ref.component == name and c.target_ref.component in later},
-                           key=list(self.components[name].outputs).index)
-            comp = self.components[name]
-            idx = _indices(comp, ports)
-            self._steps.append((comp, tuple(ports) or None, idx, as_slice(idx)))
+            self._read_later[name] = {c.source_ref.port for c in system.connections
+                                      if c.source_ref.component == name
+                                      and c.target_ref.component in later}
+        self._use_groups(self._all_groups)
+
+    def _use_groups(self, groups) -> None:
+        super()._use_groups(groups)
+        # the refresh evaluates whole groups: the same ones evaluate_outputs asks for at t + h,
+        # which then come from the component's memo
+        self._steps = []
+        for name in self.schedule.step_order:
+            comp, later = self.components[name], self._read_later[name]
+            refresh = [g for g in _flat(groups) if g[0] is comp and later & set(g[1])]
+            self._steps.append((comp, refresh))
 
     def advance(self, t, h, t_end):
         if self.order == "jacobi":
-            for comp, _, _, _ in self._steps:
+            for comp, _ in self._steps:
                 self.pull_inputs(comp)
-            for comp, _, _, _ in self._steps:
-                comp.do_step(t, h)
+            for comp, _ in self._steps:
+                self._step(comp, t, h)
             return
-        for comp, refresh, idx, sl in self._steps:
+        for comp, refresh in self._steps:
             self.pull_inputs(comp)
+            self._step(comp, t, h)
+            for _, outputs, _, idx, sl in refresh:  # for the components stepped after it
+                self._evaluate(t_end, comp, outputs, idx, sl)
+
+    @staticmethod
+    def _step(comp, t, h) -> None:
+        try:
             comp.do_step(t, h)
-            if refresh is not None and comp.evaluate(t_end, refresh) is not False:
-                # fresh outputs for the components stepped after this one
-                y = comp.y
-                values = y[sl] if sl is not None else [y[i] for i in idx]
-                if not isfinite(sum(values)):
-                    check_outputs(comp, t_end, idx, values)
+        except SimulationError:
+            raise
+        except Exception as err:
+            raise SimulationError(f"{comp.name}: {type(err).__name__} in the step "
+                                  f"[{t:.9g}, {t + h:.9g}] s: {err}", time=t,
+                                  component=comp.name) from err
 
 
 class MonolithicEngine(Engine):
@@ -337,6 +360,11 @@ def _merged(groups) -> list:
         else:
             segments.append((None, None, [g], None, None))
     return segments
+
+
+def _flat(groups) -> list:
+    """The (component, outputs, loop, indices, slice) groups of ``_merged`` segments."""
+    return [g for seg in groups for g in ([seg] if seg[2] is None else seg[2])]
 
 
 def _indices(comp, outputs) -> list:

@@ -103,7 +103,7 @@ def _apply_point(system, engine, point, t, states) -> float:
 
 def _snapshot(system) -> dict:
     """The native blocks' states (foreign components are set up afresh, as by simulate)."""
-    return {cname: comp.x.copy() for cname, comp in system.components.items()
+    return {cname: comp.get_state() for cname, comp in system.components.items()
             if isinstance(comp, BlockComponent)}
 
 

@@ -3,8 +3,9 @@
 fmpy's convenience methods (``FMU2Slave.getReal``, ``setReal``, ``doStep``...) build fresh
 ctypes arrays, convert every argument through the declared ``argtypes`` and pass a Python
 status wrapper on every call: about 0.8-2 us, more than a small FMU's own work. Here each call
-is a pointer to the same C function fmpy loaded, called with ready ctypes objects (value
-references, a value buffer, sizes), which skips the conversions: about 0.3 us.
+is a pointer to the same C function in the binary fmpy loaded, called with ready ctypes objects
+(value references, a value buffer, sizes; types from the FMI headers), which skips the
+conversions: about 0.3 us.
 :class:`ValueChannel` is one fmiGet/fmiSet of fixed same-typed variables; :func:`do_step`
 the fmi2DoStep/fmi3DoStep. Calls return the FMI status as an int: the component turns
 Warning/Discard/Error/Fatal into its own reports and typed errors, which name the FMU, the call
@@ -13,53 +14,72 @@ lifetime).
 """
 from __future__ import annotations
 
-from ctypes import CFUNCTYPE, byref, c_bool, c_double, c_int, c_size_t, c_void_p, cast
+from ctypes import (CFUNCTYPE, byref, c_bool, c_double, c_float, c_int, c_int8, c_int16, c_int32,
+                    c_int64, c_size_t, c_uint, c_uint8, c_uint16, c_uint32, c_uint64, c_void_p,
+                    cast)
 from functools import partial
 
 # No argument types: every argument is passed as the ctypes object it already is.
 _UNCHECKED = CFUNCTYPE(c_int)
 
+#: C type of the values of each variable type in the FMI function names (fmi2GetReal...)
+VALUE_TYPES = {
+    2: {"Real": c_double, "Integer": c_int, "Boolean": c_int},
+    3: {"Float64": c_double, "Float32": c_float, "Int8": c_int8, "UInt8": c_uint8,
+        "Int16": c_int16, "UInt16": c_uint16, "Int32": c_int32, "UInt32": c_uint32,
+        "Int64": c_int64, "UInt64": c_uint64, "Boolean": c_bool},
+}
+
+
+def type_name(fmi_version: int, fmi_type: str) -> str:
+    """The type as the FMI function names spell it: an enumeration is an Integer (FMI 2.0) or
+    an Int64 (FMI 3.0), as the standards pass it."""
+    if fmi_type == "Enumeration":
+        return "Integer" if fmi_version == 2 else "Int64"
+    return fmi_type
+
 
 def _pointer(fmu, function: str):
-    """(unchecked pointer to ``function``, fmpy's declared argtypes, the instance)."""
-    declared = fmu._functions[function]
-    return _UNCHECKED(cast(declared, c_void_p).value), declared.argtypes, c_void_p(fmu.component)
+    """(unchecked pointer to ``function`` in the FMU's binary, the instance)."""
+    return (_UNCHECKED(cast(getattr(fmu.dll, function), c_void_p).value),
+            c_void_p(fmu.component))
 
 
 class ValueChannel:
     """``fmi<2|3>Get<Type>``/``Set<Type>`` of fixed variables of one type, buffers reused."""
 
-    def __init__(self, fmu, function: str, vrs):
-        fn, argtypes, instance = _pointer(fmu, function)
+    def __init__(self, fmu, fmi_version: int, op: str, fmi_type: str, vrs):
+        name = type_name(fmi_version, fmi_type)
+        self.function = f"fmi{fmi_version}{op}{name}"
+        fn, instance = _pointer(fmu, self.function)
         n = len(vrs)
-        vr_type, value_type = argtypes[1]._type_, argtypes[3]._type_
-        self.function = function
-        self.values = (value_type * n)()
+        self.values = (VALUE_TYPES[fmi_version][name] * n)()
         size = c_size_t(n)
-        n_values = (size,) if len(argtypes) == 5 else ()  # FMI 3.0 also passes nValues
+        n_values = (size,) if fmi_version == 3 else ()  # FMI 3.0 also passes nValues
         #: () -> status: fmiGet fills ``values``, fmiSet sends them (assign them first)
-        self.call = partial(fn, instance, (vr_type * n)(*vrs), size, self.values, *n_values)
+        self.call = partial(fn, instance, (c_uint * n)(*vrs), size, self.values, *n_values)
 
 
-def do_step(fmu, fmi_version: int):
+def do_step(fmu, fmi_version: int, keep_history: bool = False):
     """(call, t, h, flags): ``call() -> status`` calls the FMU's doStep directly from the
     ctypes doubles ``t`` and ``h`` (set their ``.value`` [s] first); ``flags`` are FMI 3.0's
     (terminateSimulation, earlyReturn, lastSuccessfulTime) outputs of the latest call as
     ctypes objects (None for FMI 2.0, which reports termination through fmi2GetStatus).
-    noSetFMUStatePriorToCurrentPoint is true: a retry restores the state of the step's own
-    start, never an earlier one."""
+    noSetFMUStatePriorToCurrentPoint is ``not keep_history``: a master that may restore a
+    state saved before the current communication point (a Discard retry over substeps) must
+    say so."""
     t_arg, h_arg = c_double(), c_double()
     if fmi_version == 2:
-        fn, _, instance = _pointer(fmu, "fmi2DoStep")
-        call = partial(fn, instance, t_arg, h_arg, c_int(1))
+        fn, instance = _pointer(fmu, "fmi2DoStep")
+        call = partial(fn, instance, t_arg, h_arg, c_int(0 if keep_history else 1))
         flags = None
     else:
-        fn, _, instance = _pointer(fmu, "fmi3DoStep")
+        fn, instance = _pointer(fmu, "fmi3DoStep")
         event, terminate, early, last = c_bool(), c_bool(), c_bool(), c_double()
-        call = partial(fn, instance, t_arg, h_arg, c_bool(True), byref(event), byref(terminate),
-                       byref(early), byref(last))
+        call = partial(fn, instance, t_arg, h_arg, c_bool(not keep_history), byref(event),
+                       byref(terminate), byref(early), byref(last))
         flags = (terminate, early, last)
     return call, t_arg, h_arg, flags
 
 
-__all__ = ["ValueChannel", "do_step"]
+__all__ = ["ValueChannel", "do_step", "type_name", "VALUE_TYPES"]

@@ -43,7 +43,7 @@ from blocks.ports import REAL, ParameterError, PortError
 from cosim.component import Component, as_slice, first_non_finite
 from cosim.results import NonFiniteError
 
-from .fmi_calls import ValueChannel, do_step
+from .fmi_calls import ValueChannel, do_step, type_name
 from .import_errors import (EventIterationError, FMUDiscardError, FMUError, FMUFileNotFoundError,
                             FMULoadError, FMUTerminatedError, status_name)
 from .import_variables import KINDS, build_feedthrough, build_parameters, build_ports
@@ -51,6 +51,8 @@ from .import_variables import KINDS, build_feedthrough, build_parameters, build_
 log = logging.getLogger(__name__)
 
 _WARNING, _DISCARD, _ERROR, _FATAL = 1, 2, 3, 4
+_NOT_RETRIED = ("not retried: load the FMU with max_discard_retries > 0 to retry it from its "
+                "saved state with smaller substeps")
 _LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.INFO, 3: logging.ERROR,
            4: logging.CRITICAL}
 
@@ -266,8 +268,9 @@ class FMUComponent(Component):
         self._finalizer = weakref.finalize(self, _release, self._fmu, self._unzipdir)
         self._instantiate()
         self._input_plan()  # its channels need the instance
-        if self.kind == "cs":
-            self._step = do_step(self._fmu, self.fmi_version)
+        if self.kind == "cs":  # with retries, a state saved before a substep may come back
+            self._step = do_step(self._fmu, self.fmi_version,
+                                 keep_history=self.max_discard_retries > 0)
 
     # -- loading ---------------------------------------------------------------------------------
     def _choose_kind(self, md, kind):
@@ -385,16 +388,11 @@ class FMUComponent(Component):
 
     # -- variable access -------------------------------------------------------------------------
     def _accessors(self, fmi_type):
-        f = self._fmu
-        if self.fmi_version == 2:
-            if fmi_type == "Real":
-                return f.getReal, f.setReal, float
-            if fmi_type in ("Integer", "Enumeration"):
-                return f.getInteger, f.setInteger, int
-            return f.getBoolean, f.setBoolean, bool
-        name = {"Enumeration": "Int64"}.get(fmi_type, fmi_type)
-        conv = float if name.startswith("Float") else (bool if name == "Boolean" else int)
-        return getattr(f, f"get{name}"), getattr(f, f"set{name}"), conv
+        """fmpy's getter and setter of one FMI type, and the Python type of its values."""
+        name = type_name(self.fmi_version, fmi_type)
+        conv = float if name in ("Real", "Float64", "Float32") else \
+            (bool if name == "Boolean" else int)
+        return getattr(self._fmu, f"get{name}"), getattr(self._fmu, f"set{name}"), conv
 
     def _io_plan(self):
         """Signals grouped by FMI type: one get/set call per type and port group."""
@@ -405,18 +403,10 @@ class FMUComponent(Component):
             return by_type
         return group(self._in_signals), group(self._out_signals)
 
-    def _channel(self, fmi_type: str, op: str, vrs) -> ValueChannel:
-        """A direct Get/Set ('Get' or 'Set') of variables of one FMI type."""
-        name = fmi_type if self.fmi_version == 3 else {"Enumeration": "Integer"}.get(fmi_type,
-                                                                                  fmi_type)
-        if self.fmi_version == 3:
-            name = {"Enumeration": "Int64"}.get(name, name)
-        return ValueChannel(self._fmu, f"fmi{self.fmi_version}{op}{name}", vrs)
-
     def _input_plan(self):
         """Per FMI type: (real?, pick, unit scales or None for identity, unit offsets,
         converter, channel, signals), built after instantiation. ``pick(u)`` takes the group's
-        values out of u: a list (a slice of u), a tuple (scattered indices) or a number (one)."""
+        values out of u: a list (a slice of u) or a tuple (scattered indices)."""
         if self._in_plan is None:
             plan = []
             for fmi_type, signals in self._io[0].items():
@@ -425,11 +415,12 @@ class FMUComponent(Component):
                 scale = [s.unit.scale for s in signals]
                 offset = [s.unit.offset for s in signals]
                 identity = all(o == 0 for o in offset) and all(k == 1 for k in scale)
-                pick = itemgetter(as_slice(index) or index[0]) if len(index) == 1 or \
-                    as_slice(index) else itemgetter(*index)
+                sl = as_slice(index)
+                pick = itemgetter(sl) if sl is not None else itemgetter(*index)
+                channel = ValueChannel(self._fmu, self.fmi_version, "Set", fmi_type,
+                                       [s.vr for s in signals])
                 plan.append((signals[0].kind == REAL, pick, None if identity else scale, offset,
-                             conv, self._channel(fmi_type, "Set", [s.vr for s in signals]),
-                             signals))
+                             conv, channel, signals))
             self._in_plan = plan
             self._in_last = [None] * len(plan)  # values last written per group (None: unknown)
         return self._in_plan
@@ -447,24 +438,21 @@ class FMUComponent(Component):
         u = self.u
         if discrete and u == self._u_sent:  # the common case, one comparison of two lists
             return
-        last, plan, sent = self._in_last, self._in_plan, False
+        last, plan = self._in_last, self._in_plan
         for k, group in enumerate(plan):
             picked = group[1](u)
             if picked == last[k] or not (discrete or group[0]):
                 continue
+            self._fresh_outputs.clear()  # before the call: it may fail half way
             self._send(t, group, picked)
             last[k] = picked
-            sent = True
-        if sent:
-            self._fresh_outputs.clear()
-        if discrete:
-            self._u_sent = u[:]
+        # u as the FMU now has it; after a real-only write the discrete part may differ
+        self._u_sent = u[:] if discrete else None
 
     def _send(self, t, group, picked) -> None:
         """One input group's values (as ``pick`` took them from u) to the FMU."""
         _, _, scale, offset, conv, channel, signals = group
-        values = picked if picked.__class__ is list else \
-            (list(picked) if picked.__class__ is tuple else [picked])
+        values = picked if picked.__class__ is list else list(picked)
         if scale is not None:
             values = [(v - o) / c for v, o, c in zip(values, offset, scale)]
         if not math.isfinite(sum(values)):
@@ -490,7 +478,8 @@ class FMUComponent(Component):
                 offset = [s.unit.offset for s in chosen]
                 identity = all(k == 1 for k in scale) and all(o == 0 for o in offset)
                 real = chosen[0].kind == REAL
-                plan.append((self._channel(fmi_type, "Get", [s.vr for s in chosen]),
+                plan.append((ValueChannel(self._fmu, self.fmi_version, "Get", fmi_type,
+                                          [s.vr for s in chosen]),
                              (as_slice(index) if identity and real else None) or index,
                              None if identity else scale, offset, real))
         self._out_plans[ports] = plan
@@ -502,20 +491,25 @@ class FMUComponent(Component):
         if fresh and (ports in fresh or None in fresh):
             return
         plan = self._out_plans.get(ports) or self._output_plan(ports)
-        y = self.y
+        y, finite = self.y, True
         for channel, index, scale, offset, real in plan:
             status = channel.call()
             if status:
                 self._check(t, channel.function, status)
             if index.__class__ is slice:  # real values, no unit change: one copy
-                y[index] = channel.values[:]
+                y[index] = values = channel.values[:]
             elif scale is not None:
-                for i, v, k, o in zip(index, channel.values, scale, offset):
-                    y[i] = k * v + o
+                values = [k * v + o for v, k, o in zip(channel.values, scale, offset)]
+                for i, v in zip(index, values):
+                    y[i] = v
             else:
-                for i, v in zip(index, channel.values):
-                    y[i] = float(v)
-        if self.kind == "cs":  # a model-exchange FMU's outputs move with time and states
+                values = [float(v) for v in channel.values]
+                for i, v in zip(index, values):
+                    y[i] = v
+            finite = finite and math.isfinite(sum(values))
+        # A model-exchange FMU's outputs move with time and states; a non-finite value must be
+        # read (and reported) again, never served from here.
+        if self.kind == "cs" and finite:
             fresh.add(ports)
 
     def _check(self, t, call: str, status: int) -> None:
@@ -610,10 +604,10 @@ class FMUComponent(Component):
         if self.kind == "cs":
             if self.u != self._u_sent:
                 self._write_inputs(t)
+            self._fresh_outputs.clear()
             if self.max_discard_retries:
-                self._cs_advance(t, h)
+                self._cs_retrying_advance(t, h)
             else:  # the hot path: straight to doStep
-                self._fresh_outputs.clear()
                 self._cs_step(t, h)
         else:
             if self._discrete_inputs() != self._last_discrete:
@@ -661,12 +655,9 @@ class FMUComponent(Component):
             self._z[:] = self._indicators(self.time, self._x)
 
     # -- co-simulation ---------------------------------------------------------------------------
-    def _cs_advance(self, t, h):
-        """doStep over [t, t + h]; with max_discard_retries, a Discard is retried from the
-        state saved before the step with 2, 4, ... substeps."""
-        self._fresh_outputs.clear()
-        if not self.max_discard_retries:
-            return self._cs_step(t, h)
+    def _cs_retrying_advance(self, t, h):
+        """doStep over [t, t + h]; a Discard is retried from the state saved before the step
+        with 2, 4, ... substeps, at most max_discard_retries times."""
         snapshot = self.get_state() if self.can_get_set_state else None
         try:
             n = 1
@@ -718,9 +709,7 @@ class FMUComponent(Component):
             raise FMUTerminatedError(self.name, call, t, list(self.fmu_log))
         if status == _DISCARD and not self.max_discard_retries:
             raise FMUDiscardError(self.name, call, _DISCARD, t, list(self.fmu_log),
-                                  f"step [{t:.9g}, {t + h:.9g}] s not retried: load the FMU "
-                                  f"with max_discard_retries > 0 to retry it from its saved "
-                                  f"state with smaller substeps")
+                                  f"step [{t:.9g}, {t + h:.9g}] s {_NOT_RETRIED}")
         if status not in (0, _WARNING):
             raise self._failure(call, status, t, f"step [{t:.9g}, {t + h:.9g}] s")
         if status == _WARNING:
@@ -827,7 +816,8 @@ class FMUComponent(Component):
         return ta + hi, xe
 
     def _me_advance(self, t, h):
-        snapshot = self.get_state() if self.can_get_set_state else None
+        retry = self.max_discard_retries > 0
+        snapshot = self.get_state() if retry and self.can_get_set_state else None
         try:
             n = self.substeps
             for attempt in range(self.max_discard_retries + 1):
@@ -838,6 +828,7 @@ class FMUComponent(Component):
                     if snapshot is None or attempt == self.max_discard_retries:
                         raise FMUDiscardError(
                             self.name, err.call, _DISCARD, err.time, err.log,
+                            _NOT_RETRIED if not retry else
                             "cannot restore the state (canGetAndSetFMUstate=false)"
                             if snapshot is None else
                             f"still discarded with {n} RK4 steps over [{t:.9g}, {t + h:.9g}] s "

@@ -234,13 +234,45 @@ def test_outputs_are_read_again_only_after_a_step_or_a_new_input(test_fmus, vers
     g.setup(0.0)
     g.u[g.input_slices["u"]] = [1.0]
     g.u[g.input_slices["enable"]] = [1.0]
+    gets = []
+
+    def counted(channel):
+        call = channel.call
+        channel.call = lambda: gets.append(channel.function) or call()
+
     assert g.evaluate(0.0, ("y",)) is True and g.y[g.output_slices["y"]] == [2.0]
-    assert g.evaluate(0.0, ("y",)) is False  # nothing changed: no get call
+    for plan in g._out_plans.values():
+        for channel, *_ in plan:
+            counted(channel)
+    assert g.evaluate(0.0, ("y",)) is False and gets == []  # nothing changed: no get call
     g.u[g.input_slices["u"]] = [3.0]
     assert g.evaluate(0.0, ("y",)) is True and g.y[g.output_slices["y"]] == [6.0]
+    assert len(gets) == 1
     g.do_step(0.0, 0.01)
-    assert g.evaluate(0.01, ("y",)) is True  # a step may change any output
+    assert g.evaluate(0.01, ("y",)) is True and len(gets) == 2  # a step may change any output
     assert g.evaluate(0.01) is True and g.evaluate(0.01, ["y", "T"]) is False
+    state = g.get_state()
+    assert g.evaluate(0.01, ("y",)) is False
+    g.set_state(state)  # a restored state: read again
+    assert g.evaluate(0.01, ("y",)) is True
+    state.free()
+    g.setup(0.0)
+    g.u[g.input_slices["u"]] = [3.0]
+    assert g.evaluate(0.0, ("y",)) is True  # a new run: read again
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_model_exchange_input_written_back_after_a_continuous_write(test_fmus, version):
+    comp = fmu.load(test_fmus[f"msd{version}"], "msd")
+    comp.setup(0.0)
+    force = comp.input_slices["F"]
+    comp.u[force] = [1.0]
+    comp.jacobians()  # leaves initialization mode with F = 1 written
+    comp.u[force] = [5.0]
+    comp.evaluate(0.0)  # running: only the real inputs are written (F = 5)
+    comp.u[force] = [1.0]
+    comp.jacobians()
+    assert comp.get_variable("F") == 1.0
 
 
 def test_native_length_converts_into_fmu_mm_input(test_fmus):

@@ -126,6 +126,7 @@ def test_exact_model_closed_loop_has_designed_poles():
         point = straight_line_point(system)
         np.testing.assert_allclose(point.states["platform"][3], math.hypot(0.05, 0.05), rtol=1e-9)
         lin = system.linearize(point, outputs=["tracker.error"])
+        assert all(isinstance(v, np.ndarray) for v in lin.operating_point.states.values())
         # per axis e''' + ka e'' + kv e' + kp e = 0: the loop's polynomial is its square
         designed = np.polymul([1, ka, kv, kp], [1, ka, kv, kp])
         np.testing.assert_allclose(np.poly(lin.A), designed, rtol=1e-8)

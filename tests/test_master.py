@@ -295,9 +295,10 @@ def test_any_exception_becomes_simulation_error_with_results():
 
     s = System()
     s.add(SqrtOfTime("q"))
-    with pytest.raises(SimulationError, match=r"at t = 0.5") as info:
+    with pytest.raises(SimulationError, match=r"q: ValueError evaluating y at t = 0.6 s") as info:
         s.simulate(0, 1.0, 0.1)
     assert len(info.value.result) == 6  # 0.0 .. 0.5
+    assert info.value.time == pytest.approx(0.6) and info.value.component == "q"
 
 
 def test_unknown_engine_and_order_are_rejected():
@@ -312,7 +313,7 @@ def test_unknown_engine_and_order_are_rejected():
 
 def test_gauss_seidel_order_ignores_unconnected_outputs():
     class Probe(Block):
-        """y = k u with a diagnostic output that needs no input (it would come first)."""
+        """y = -u, with a diagnostic output that needs no input (it would come first)."""
 
         def declare(self, eq):
             u = eq.input("u")
@@ -342,9 +343,8 @@ def test_unread_outputs_are_not_evaluated_but_recorded_ones_are():
 
     r = system().simulate(0, 1.0, 0.1, record=["h.good"])
     assert len(r) == 11  # 'bad' feeds nothing and is not recorded: never evaluated
-    with pytest.raises(SimulationError, match=r"math domain error") as info:
+    with pytest.raises(SimulationError, match=r"h: ValueError evaluating good, bad at t = 0.5 s"):
         system().simulate(0, 1.0, 0.1, record=["h.good", "h.bad"])
-    assert len(info.value.result) == 5  # 0 .. 0.4 s, before sqrt(0.45 - t) fails
 
 
 def test_block_outputs_are_not_recomputed_for_the_same_arguments():
@@ -372,3 +372,34 @@ def test_overlapping_output_subsets_never_serve_stale_values():
     comp.u[:] = [1.0, 1.0]
     assert comp.evaluate(0.0) is True  # back at u = (1, 1): y must be rewritten
     assert comp.y[:2] == [2.0, 3.0]
+
+
+def test_a_non_finite_output_is_reported_again_on_a_rerun():
+    class Reciprocal(Block):
+        def declare(self, eq):
+            u = eq.input("u")
+            eq.output("y", 1 / (u + eq.time))
+
+    s = System()
+    s.add(Reciprocal("r"))
+    s.set_input("r.u", 0.0)
+    for _ in range(2):  # the memo must not serve the inf of the first run
+        with pytest.raises(NonFiniteError, match=r"r.y is inf at t = 0 s"):
+            s.simulate(0, 0.3, 0.1)
+
+
+def test_compiled_engine_checks_every_output_the_python_engines_only_read_ones():
+    class HalfBroken(Block):
+        def declare(self, eq):
+            x = eq.state("x", start=0.0)
+            eq.der(x, 1.0)
+            eq.output("good", x)
+            eq.output("bad", sp.sqrt(0.45 - eq.time))
+
+    s = System()
+    s.add(HalfBroken("h"))
+    for engine in ("cosim", "monolithic"):
+        assert len(s.simulate(0, 1.0, 0.1, record=["h.good"], engine=engine)) == 11
+    pytest.importorskip("fmu.build").find_compiler()
+    with pytest.raises(NonFiniteError, match=r"h.bad is -?nan at t = 0.5"):
+        s.simulate(0, 1.0, 0.1, record=["h.good"], engine="compiled")

@@ -35,6 +35,10 @@ void sk_init(SkModel *m, double start_time)
     memcpy(m->P, sk_p_default, sizeof m->P);
     memcpy(m->U, sk_u_default, sizeof m->U);
     sk_start(m->P, m->X, m->U);
+#if SK_NFMU == 0
+    sk_constants(m->P, m->K);
+    m->tf_time = NAN; /* no time functions evaluated yet */
+#endif
     m->running = 0;
     m->dirty = 1;
 }
