@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from math import isfinite
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -116,23 +117,23 @@ class Engine:
     def evaluate_outputs(self, t: float) -> None:
         """All outputs at time t, in schedule order; algebraic loops iterated to a fixed point."""
         evaluate = self._evaluate_group
-        for comp, outputs, members, idx, sl in self._groups:
-            if members is None:
+        for segment in self._groups:
+            if segment.__class__ is OutputGroup:
+                comp, outputs, _, idx, sl = segment
                 evaluate(t, comp, outputs, idx, sl)
             else:
-                self._iterate_loop(t, members)
+                self._iterate_loop(t, segment)
 
     def _iterate_loop(self, t, members):
         for it in range(self.loop_max_iterations):
-            before = [[comp.y[i] for i in idx] for comp, _, _, idx, _ in members]
-            for member in members:
-                self._evaluate_group(t, member[0], member[1], member[3], member[4])
-            change = max(abs(comp.y[i] - b) / (1 + abs(b))
-                         for (comp, _, _, idx, _), old in zip(members, before)
-                         for i, b in zip(idx, old))
+            before = [[g.component.y[i] for i in g.indices] for g in members]
+            for g in members:
+                self._evaluate_group(t, g.component, g.outputs, g.indices, g.slice)
+            change = max(abs(g.component.y[i] - b) / (1 + abs(b))
+                         for g, old in zip(members, before) for i, b in zip(g.indices, old))
             if change <= self.loop_tolerance:
                 return
-        ports = ", ".join(f"{c.name}.{o}" for c, outs, _, _, _ in members for o in outs)
+        ports = ", ".join(f"{g.component.name}.{o}" for g in members for o in g.outputs)
         raise LoopConvergenceError(f"algebraic loop over {ports} did not converge in "
                                    f"{self.loop_max_iterations} iterations at t = {t:.9g} s "
                                    f"(last relative change {change:.3g}, tolerance "
@@ -241,7 +242,7 @@ class CosimEngine(Engine):
         self._steps = []
         for name in self.schedule.step_order:
             comp, later = self.components[name], self._read_later[name]
-            refresh = [g for g in _flat(groups) if g[0] is comp and later & set(g[1])]
+            refresh = [g for g in _flat(groups) if g.component is comp and later & set(g.outputs)]
             self._steps.append((comp, refresh))
 
     def advance(self, t, h, t_end):
@@ -291,9 +292,9 @@ class MonolithicEngine(Engine):
         # A block whose last output group is evaluated after all its sources' groups has its
         # final inputs already; the others pull again before their derivatives.
         last = {}
-        for k, (comp, _, members, _, _) in enumerate(groups):
-            for c in [comp] if members is None else [m[0] for m in members]:
-                last[c.name] = k
+        for k, segment in enumerate(groups):
+            for group in segment if isinstance(segment, list) else [segment]:
+                last[group.component.name] = k
         self._repull = [b for b in self.blocks if b.name not in last or any(
             last.get(src.name, len(groups)) >= last[b.name] for src, *_ in self._incoming[b.name])]
 
@@ -335,36 +336,44 @@ def make_engine(system, engine: str, **kwargs) -> Engine:
     raise ValueError(f"unknown engine {engine!r}: use 'cosim', 'monolithic' or 'compiled'")
 
 
+class OutputGroup(NamedTuple):
+    """Outputs of one component evaluated in one call: their flat indices in ``component.y``
+    and, when consecutive, the slice of them. ``loop``: the algebraic loop it is on (0: none)."""
+    component: object
+    outputs: tuple
+    loop: int
+    indices: list
+    slice: Optional[slice]
+
+
 def _merged(groups) -> list:
-    """[(component, outputs, None, indices, slice or None)] from [(component, outputs, loop)]
-    in schedule order: groups without outputs dropped, neighbours of one component outside
-    algebraic loops joined, the groups of each algebraic loop gathered into one
-    (None, None, [(component, outputs, loop, indices, slice)], None, None)."""
-    out = []
+    """What ``evaluate_outputs`` walks, from [(component, outputs, loop)] in schedule order:
+    an OutputGroup per call, or a list of the OutputGroups of one algebraic loop (iterated).
+    Groups without outputs are dropped; neighbours of one component outside loops joined."""
+    calls = []
     for comp, outputs, loop in groups:
         if not outputs:
             continue
-        if out and not loop and not out[-1][2] and out[-1][0] is comp:
-            out[-1] = (comp, out[-1][1] + tuple(outputs), 0)
+        if calls and not loop and not calls[-1][2] and calls[-1][0] is comp:
+            calls[-1] = (comp, calls[-1][1] + tuple(outputs), 0)
         else:
-            out.append((comp, tuple(outputs), loop))
-    groups = [(comp, outputs, loop, idx, as_slice(idx))
-              for comp, outputs, loop in out for idx in [_indices(comp, outputs)]]
-    # each algebraic loop as one entry (None, None, members, None, None)
+            calls.append((comp, tuple(outputs), loop))
     segments = []
-    for g in groups:
-        if not g[2]:
-            segments.append(g[:2] + (None,) + g[3:])
-        elif segments and segments[-1][0] is None and segments[-1][2][0][2] == g[2]:
-            segments[-1][2].append(g)
+    for comp, outputs, loop in calls:
+        idx = _indices(comp, outputs)
+        group = OutputGroup(comp, outputs, loop, idx, as_slice(idx))
+        if not loop:
+            segments.append(group)
+        elif segments and isinstance(segments[-1], list) and segments[-1][0].loop == loop:
+            segments[-1].append(group)
         else:
-            segments.append((None, None, [g], None, None))
+            segments.append([group])
     return segments
 
 
-def _flat(groups) -> list:
-    """The (component, outputs, loop, indices, slice) groups of ``_merged`` segments."""
-    return [g for seg in groups for g in ([seg] if seg[2] is None else seg[2])]
+def _flat(segments) -> list:
+    """Every OutputGroup of ``_merged`` segments, loop members included."""
+    return [g for seg in segments for g in (seg if isinstance(seg, list) else [seg])]
 
 
 def _indices(comp, outputs) -> list:

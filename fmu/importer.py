@@ -31,7 +31,7 @@ import zipfile
 from ctypes import POINTER, byref, c_double
 from operator import itemgetter
 from pathlib import Path
-from typing import Optional
+from typing import Callable, NamedTuple, Optional, Union
 
 import numpy as np
 
@@ -191,6 +191,26 @@ class _LogSink:
         at = f" at t = {t:.9g} s" if t is not None else ""
         recent = "; ".join(list(self.messages)[-3:]) or "no message from the FMU"
         log.warning("%s: %s returned Warning%s (FMU log: %s)", self.name, call, at, recent)
+
+
+class _InputGroup(NamedTuple):
+    """The inputs of one FMI type, written with one Set call."""
+    real: bool
+    pick: Callable  # u -> the group's values: a list (a slice of u) or a tuple
+    scale: Optional[list]  # unit scales (FMU value = (u - offset) / scale); None: identity
+    offset: list
+    convert: type  # float, int or bool: the Python type of the FMI type
+    channel: ValueChannel
+    signals: list
+
+
+class _OutputRead(NamedTuple):
+    """Outputs of one FMI type, read with one Get call."""
+    channel: ValueChannel
+    index: Union[slice, list]  # where in y (a slice: real values, no unit change)
+    scale: Optional[list]  # y = scale * value + offset; None: identity
+    offset: list
+    real: bool
 
 
 class FMUComponent(Component):
@@ -404,9 +424,8 @@ class FMUComponent(Component):
         return group(self._in_signals), group(self._out_signals)
 
     def _input_plan(self):
-        """Per FMI type: (real?, pick, unit scales or None for identity, unit offsets,
-        converter, channel, signals), built after instantiation. ``pick(u)`` takes the group's
-        values out of u: a list (a slice of u) or a tuple (scattered indices)."""
+        """An _InputGroup per FMI type, built after instantiation (the channels need the
+        instance)."""
         if self._in_plan is None:
             plan = []
             for fmi_type, signals in self._io[0].items():
@@ -419,8 +438,9 @@ class FMUComponent(Component):
                 pick = itemgetter(sl) if sl is not None else itemgetter(*index)
                 channel = ValueChannel(self._fmu, self.fmi_version, "Set", fmi_type,
                                        [s.vr for s in signals])
-                plan.append((signals[0].kind == REAL, pick, None if identity else scale, offset,
-                             conv, channel, signals))
+                plan.append(_InputGroup(signals[0].kind == REAL, pick,
+                                        None if identity else scale, offset, conv, channel,
+                                        signals))
             self._in_plan = plan
             self._in_last = [None] * len(plan)  # values last written per group (None: unknown)
         return self._in_plan
@@ -438,13 +458,13 @@ class FMUComponent(Component):
         u = self.u
         if discrete and u == self._u_sent:  # the common case, one comparison of two lists
             return
-        last, plan = self._in_last, self._in_plan
-        for k, group in enumerate(plan):
-            picked = group[1](u)
-            if picked == last[k] or not (discrete or group[0]):
+        last = self._in_last
+        for k, (real, pick, *_) in enumerate(self._in_plan):
+            picked = pick(u)
+            if picked == last[k] or not (discrete or real):
                 continue
             self._fresh_outputs.clear()  # before the call: it may fail half way
-            self._send(t, group, picked)
+            self._send(t, self._in_plan[k], picked)
             last[k] = picked
         # u as the FMU now has it; after a real-only write the discrete part may differ
         self._u_sent = u[:] if discrete else None
@@ -452,7 +472,7 @@ class FMUComponent(Component):
     def _send(self, t, group, picked) -> None:
         """One input group's values (as ``pick`` took them from u) to the FMU."""
         _, _, scale, offset, conv, channel, signals = group
-        values = picked if picked.__class__ is list else list(picked)
+        values = picked if picked.__class__ is list else list(picked)  # a tuple
         if scale is not None:
             values = [(v - o) / c for v, o, c in zip(values, offset, scale)]
         if not math.isfinite(sum(values)):
@@ -467,8 +487,8 @@ class FMUComponent(Component):
             self._check(t, channel.function, status)
 
     def _output_plan(self, ports) -> list:
-        """[(channel, output indices or their slice, unit scales or None, unit offsets, real?)]
-        per FMI type for ``ports`` (a tuple of port names; None: every output)."""
+        """An _OutputRead per FMI type for ``ports`` (a tuple of port names; None: every
+        output), kept for the next time."""
         plan = []
         for fmi_type, signals in self._io[1].items():
             chosen = [s for s in signals if ports is None or s.port in ports]
@@ -478,10 +498,10 @@ class FMUComponent(Component):
                 offset = [s.unit.offset for s in chosen]
                 identity = all(k == 1 for k in scale) and all(o == 0 for o in offset)
                 real = chosen[0].kind == REAL
-                plan.append((ValueChannel(self._fmu, self.fmi_version, "Get", fmi_type,
-                                          [s.vr for s in chosen]),
-                             (as_slice(index) if identity and real else None) or index,
-                             None if identity else scale, offset, real))
+                plan.append(_OutputRead(ValueChannel(self._fmu, self.fmi_version, "Get", fmi_type,
+                                                     [s.vr for s in chosen]),
+                                        (as_slice(index) if identity and real else None) or index,
+                                        None if identity else scale, offset, real))
         self._out_plans[ports] = plan
         return plan
 
