@@ -1,0 +1,336 @@
+"""The stage of a fused system without nested FMUs, as straight-line C per connected part.
+
+``sk_stage(t, X, ...)`` is one stage of :class:`cosim.engines.MonolithicEngine`: every output
+in the master's schedule order, every connected input and every state derivative, from one
+``sympy.cse`` per connected part of the system (components linked by connections), so a
+subexpression is computed once per stage, within a block and across blocks. Its
+subexpressions of fixed parameters only go to ``sk_constants`` and those of time and fixed
+parameters only to ``sk_time_functions``, which the runtime evaluates less often. Copies of a
+part with the same structure (N loops in one System) share one generated text, re-indexed.
+:func:`stage_source` is what :class:`fmu.codegen.FusedModel` calls.
+"""
+from __future__ import annotations
+
+import re
+from typing import Optional, Sequence
+
+import sympy as sp
+
+from .codegen import ComponentLayout, _block_key, _Printer
+
+def stage_source(model) -> tuple[str, int, int]:
+    """(C of ``sk_constants``, ``sk_time_functions`` and ``sk_stage``, number of constants,
+    number of time functions) of a FusedModel, kept per system structure (and names, for the
+    comments): the compiled engine rebuilds its FusedModel at every ``System.simulate``."""
+    index = {c: i for i, c in enumerate(model.layouts)}
+    key = (tuple(model.layouts), tuple(_block_key(lay.block) for lay in model.layouts.values()),
+           tuple((index[g.component], tuple(g.outputs)) for g in model.schedule.groups),
+           tuple(sorted(model.driver.items())), tuple(sorted(model.exposed_p)))
+    return _kept(_STAGES, key, lambda: _source(model))
+
+
+def _parts(model) -> list[list[str]]:
+    """The components grouped in connected parts (no connection leaves a part), each in
+    component order, the parts in the order of their first components."""
+    root = {c: c for c in model.layouts}
+
+    def find(c):
+        while root[c] != c:
+            c = root[c]
+        return c
+
+    for con in model.system.connections:
+        root[find(con.target_ref.component)] = find(con.source_ref.component)
+    parts: dict[str, list[str]] = {}
+    for c in model.layouts:
+        parts.setdefault(find(c), []).append(c)
+    return list(parts.values())
+
+
+def _source(model) -> tuple[str, int, int]:
+    """Each connected part's stage functions from the code of its structure (one
+    ``sympy.cse`` per distinct structure: N copies of a loop cost one), re-indexed into
+    the model's arrays; sk_constants, sk_time_functions and sk_stage call them all."""
+    C, calls = [], ([], [], [])
+    nk = ntf = 0
+    for n, members in enumerate(_parts(model)):
+        part = _Part(model, members, nk, ntf)
+        code = _kept(_TEMPLATES, part.key, lambda: _Stage(part).source())
+        *bodies, part_nk, part_ntf = code
+        C.append(f"/* ---- connected part {n}: {', '.join(members)} ---- */")
+        for (name, signature, args), body, call in zip(_STAGE_FUNCTIONS, bodies, calls):
+            C += [f"static void part{n}_{name}({signature})", "{",
+                  *(part.reindex(line) for line in body), _unused(args), "}", ""]
+            call.append(f"    part{n}_{name}({args});")
+        nk, ntf = nk + part_nk, ntf + part_ntf
+    for (name, signature, args), call, comment in zip(_STAGE_FUNCTIONS, calls,
+                                                       _STAGE_COMMENTS):
+        C += [comment, f"void sk_{name}({signature})", "{", *call, _unused(args), "}", ""]
+    return "\n".join(C), nk, ntf
+
+
+
+#: the stage functions of a model (sk_<name>) and of each connected part (part<n>_<name>)
+_STAGE_FUNCTIONS = (
+    ("constants", "const double *P, double *K", "P, K"),
+    ("time_functions", "double t, const double *P, const double *K, double *TF", "t, P, K, TF"),
+    ("stage", "double t, const double *X, double *U, double *Y, const double *P, "
+              "const double *K, const double *TF, double *DX", "t, X, U, Y, P, K, TF, DX"))
+_STAGE_COMMENTS = (
+    "/* the subexpressions of fixed parameters only: computed before the model runs */",
+    "/* the subexpressions of time and fixed parameters only, at time t */",
+    "/* outputs in schedule order, connected inputs and state derivatives at (t, X) */")
+
+#: stage_source per system structure, and _Stage.source per part structure
+_STAGES: dict = {}
+_TEMPLATES: dict = {}
+
+
+def _unused(args: str) -> str:
+    """C line that uses the arguments ``args`` ('t, P, K'): no unused-parameter warnings."""
+    return "    " + " ".join(f"(void){a};" for a in args.split(", "))
+
+
+def _kept(table: dict, key, make, size: int = 64):
+    """``table[key]``, made by ``make()`` if missing; the oldest entry goes when full."""
+    if key not in table:
+        if len(table) >= size:
+            del table[next(iter(table))]
+        table[key] = make()
+    return table[key]
+
+
+class _Part:
+    """A connected part of a FusedModel laid out on its own (offsets from 0, as if it were the
+    whole model): its stage code depends only on ``key``, and ``reindex`` moves that code into
+    the model's arrays (constants and time functions after those of the previous parts)."""
+
+    _INDEXED = re.compile(r"\b(DX|X|U|Y|P|K|TF)\[(\d+)\]")
+
+    def __init__(self, model, members: list[str], k_off: int, tf_off: int):
+        self.layouts: dict[str, ComponentLayout] = {}
+        index = {"P": [], "X": [], "U": [], "Y": []}  # local index -> the model's
+        for cname in members:
+            lay, b = model.layouts[cname], model.layouts[cname].block
+            self.layouts[cname] = ComponentLayout(cname, b, len(index["P"]), len(index["X"]),
+                                                  len(index["U"]), len(index["Y"]))
+            for arr, off, n in (("P", lay.p_off, len(b.equations.parameters)),
+                                ("X", lay.x_off, b.n_states), ("U", lay.u_off, b.n_inputs),
+                                ("Y", lay.y_off, b.n_outputs)):
+                index[arr] += range(off, off + n)
+        local = {arr: {g: k for k, g in enumerate(ix)} for arr, ix in index.items()}
+        self.NY = len(index["Y"])
+        self.driver = {local["U"][j]: (local["Y"][y], k, off)
+                       for j, (y, k, off) in model.driver.items() if j in local["U"]}
+        self.exposed_p = {local["P"][p] for p in model.exposed_p if p in local["P"]}
+        self.groups = [g for g in model.schedule.groups if g.component in self.layouts]
+        position = {c: k for k, c in enumerate(members)}
+        self.key = (tuple(_block_key(self.layouts[c].block) for c in members),
+                    tuple((position[g.component], tuple(g.outputs)) for g in self.groups),
+                    tuple(sorted(self.driver.items())), tuple(sorted(self.exposed_p)))
+        self._index = dict(index, DX=index["X"])
+        self._offset = {"K": k_off, "TF": tf_off}
+
+    def reindex(self, line: str) -> str:
+        """A line of the part's code with the model's array indices."""
+        def moved(m):
+            arr, k = m[1], int(m[2])
+            k = self._offset[arr] + k if arr in self._offset else self._index[arr][k]
+            return f"{arr}[{k}]"
+        return self._INDEXED.sub(moved, line)
+
+
+#: how often a value changes: the levels of the stage's leaves and subexpressions
+_FIXED, _TIME, _VARYING = 0, 1, 2
+
+
+class _Stage:
+    """The stage code of a connected part, from one ``sympy.cse`` over the whole part, in
+    three functions (called by the model's sk_stage, sk_constants and sk_time_functions):
+
+    * stage(t, X, U, Y, P, K, TF, DX): every output in schedule order, every connected input
+      and every state derivative at (t, X). A subexpression is computed once per stage: shared
+      by a block's output groups and its derivatives, and across blocks where an input is
+      another block's state (the tracker's measured heading is the platform's state).
+    * constants(P, K): the largest subexpressions of fixed parameters only (``1/m``,
+      ``atan2(w, l/2)``...), taken out of the stage: the runtime computes them before the
+      model runs (fixed parameters cannot change later), not at every stage.
+    * time_functions(t, P, K, TF): those of time and fixed parameters only (the reference,
+      the brush load): the runtime computes them once per distinct stage time (RK4 has two
+      stages at its midpoint, and its last stage is often at the next step's start).
+
+    Values are expressions of the leaves t, X[i], P[i], U[j] (inputs no connection drives),
+    K[i] and TF[i]. An output that is not a leaf or a number, and a connected input with a
+    gain or an offset, gets a name (``y<i>``, ``v<j>``) that its consumers use: block
+    expressions are not composed into each other (that would repeat them inside each
+    consumer's tree, which SymPy is slow to rebuild and to eliminate again), and a
+    connection's ``y * gain + offset`` is rounded as in the Python engines.
+    """
+
+    def __init__(self, part: _Part):
+        self.part = part
+        self.c_names: dict = {}   # leaf symbol -> its C text
+        self.level: dict = {}     # leaf symbol -> _FIXED, _TIME or _VARYING
+        self.defs: dict = {}      # named or hoisted value symbol -> expression
+        self.hoisted = ({}, {})   # per level (_FIXED, _TIME): expression -> its K or TF symbol
+        self.y: dict = {}         # Y index -> value
+        self.u: dict = {}         # connected U index -> value
+        self._memo: dict = {}     # expression -> its level
+        self.t = self._leaf("t", _TIME)
+
+    def _leaf(self, text: str, level: int = _VARYING) -> sp.Symbol:
+        sym = sp.Symbol(text, real=True)
+        self.c_names[sym] = text
+        self.level[sym] = level
+        return sym
+
+    def _level_of(self, expr) -> int:
+        """The highest level of the leaves in ``expr`` (_FIXED for a number)."""
+        if expr not in self._memo:
+            self._memo[expr] = max((self.level.get(s, _VARYING) for s in expr.free_symbols),
+                                   default=_FIXED)
+        return self._memo[expr]
+
+    def _hoisted(self, expr: sp.Expr, level: int) -> sp.Symbol:
+        """The K or TF element computing ``expr`` (its own lower-level parts hoisted)."""
+        table = self.hoisted[level]
+        if expr not in table:
+            body = self._hoist(expr, level)
+            k = len(table)
+            name, array = ("k", "K") if level == _FIXED else ("s", "TF")
+            sym = sp.Symbol(f"{name}{k}", real=True)  # its name where it is computed
+            self.c_names[sym], self.level[sym] = f"{array}[{k}]", level
+            table[expr], self.defs[sym] = sym, body
+        return table[expr]
+
+    def _hoist(self, expr, top: int = _VARYING):
+        """``expr`` with its largest subexpressions of a level below ``top`` hoisted into K or
+        TF (numbers alone stay: the C compiler folds them)."""
+        if expr.is_Atom:
+            return expr
+        level = self._level_of(expr)
+        if level < top and isinstance(expr, sp.Expr):
+            return self._hoisted(expr, level) if expr.free_symbols else expr
+        if isinstance(expr, (sp.Add, sp.Mul)):
+            low = [a for a in expr.args if self._level_of(a) < top]
+            if len(low) > 1 and any(a.free_symbols for a in low):
+                # (1/2)*l*x: the factor (1/2)*l is hoisted
+                rest = [self._hoist(a, top) for a in expr.args if self._level_of(a) >= top]
+                return expr.func(self._hoist(expr.func(*low), top), *rest)
+        return expr.func(*[self._hoist(a, top) for a in expr.args])
+
+    def _value(self, name: str, expr: sp.Expr) -> sp.Expr:
+        """``expr`` (hoisted) itself if it is a leaf or a number: copies cost nothing; else
+        its name."""
+        expr = self._hoist(expr)
+        if expr.is_Atom:
+            return expr
+        sym = sp.Symbol(name, real=True)
+        self.defs[sym] = expr
+        return sym
+
+    def _input(self, j: int) -> Optional[sp.Expr]:
+        """Value of U[j]; None if its source is not evaluated yet."""
+        if j not in self.part.driver:
+            return self._leaf(f"U[{j}]")
+        if j not in self.u:
+            src, k, off = self.part.driver[j]
+            if src not in self.y:
+                return None
+            y = self.y[src]  # a plain copy for gain 1 and offset 0, as the Python engines
+            self.u[j] = y if (k == 1 and off == 0) else \
+                self._value(f"v{j}", y * sp.Float(k) + sp.Float(off))
+        return self.u[j]
+
+    def _env(self, lay: ComponentLayout) -> dict:
+        """The block's symbols -> their values in the system."""
+        eq = lay.block.equations
+        env = {eq.time: self.t}
+        env.update((s, self._leaf(f"X[{lay.x_off + i}]")) for i, s in enumerate(eq.state_symbols))
+        exposed = self.part.exposed_p  # inputs: they may change at every communication point
+        env.update((s, self._leaf(f"P[{lay.p_off + i}]",
+                                  _VARYING if lay.p_off + i in exposed else _FIXED))
+                   for i, s in enumerate(eq.parameter_symbols))
+        for i, s in enumerate(eq.input_symbols):
+            value = self._input(lay.u_off + i)
+            if value is not None:  # the schedule puts a group after the sources it reads
+                env[s] = value
+        return env
+
+    def source(self) -> tuple[list, list, list, int, int]:
+        """Bodies of the part's constants, time functions and stage (C lines), numbers of
+        constants and of time functions."""
+        part = self.part
+        for g in part.groups:
+            lay = part.layouts[g.component]
+            env, eq, block = self._env(lay), lay.block.equations, lay.block
+            for o in g.outputs:
+                for i in range(block.output_slices[o].start, block.output_slices[o].stop):
+                    self.y[lay.y_off + i] = self._value(f"y{lay.y_off + i}",
+                                                        eq.output_exprs[i].xreplace(env))
+        derivatives = []
+        for lay in part.layouts.values():
+            if lay.block.n_states:
+                env = self._env(lay)
+                derivatives += [self._hoist(e.xreplace(env))
+                                for e in lay.block.equations.derivative_exprs]
+        stores = ([(f"Y[{i}]", self.y[i]) for i in range(part.NY)] +
+                  [(f"U[{j}]", self._input(j)) for j in sorted(part.driver)] +
+                  [(f"DX[{k}]", e) for k, e in enumerate(derivatives)])
+        constants, times = (list(h.values()) for h in self.hoisted)
+        return (self._body(constants, [(self.c_names[s], s) for s in constants], "c"),
+                self._body(times, [(self.c_names[s], s) for s in times], "c"),
+                self._body([s for s in self.defs if s not in self.level], stores, "w"),
+                len(constants), len(times))
+
+    def _body(self, named: list, stores: list, prefix: str) -> list:
+        """C lines of one function: the ``named`` values and the ``stores``; the hoisted
+        values a function computes are its locals (``k<i>``, ``s<i>``) before their store."""
+        own = set(named)
+        c_names = {s: n for s, n in self.c_names.items() if s not in own}
+        return _straight_line({s: self.defs[s] for s in named}, stores, c_names, prefix)
+
+
+def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: str) -> list:
+    """C lines of a function body: the ``named`` values (symbol -> expression) and the
+    ``stores`` (C target, expression) after one ``sympy.cse``; temporaries in dependency
+    order, then the stores, so that no store can alias a later load."""
+    syms = list(named)
+    temps, reduced = sp.cse([named[s] for s in syms] + [e for _, e in stores],
+                            symbols=sp.numbered_symbols(prefix))
+    values = dict(temps)
+    values.update(zip(syms, reduced))
+    stored = reduced[len(syms):]
+    printer = _Printer(c_names)
+    lines = [f"    const double {sym} = {printer.doprint(values[sym])};"
+             for sym in _dependency_order(values, stored)]
+    return lines + [f"    {target} = {printer.doprint(e)};"
+                    for (target, _), e in zip(stores, stored)]
+
+
+def _dependency_order(values: dict, roots: Sequence[sp.Expr]) -> list:
+    """The symbols of ``values`` (symbol -> expression) that ``roots`` use, each after the ones
+    its expression uses; ties in the order of ``values``. Iterative: no recursion limit."""
+    rank = {s: k for k, s in enumerate(values)}
+    done, order = set(), []
+
+    def uses(expr):
+        return sorted((s for s in expr.free_symbols if s in rank and s not in done),
+                      key=rank.__getitem__, reverse=True)
+
+    for root in roots:
+        stack = [(s, False) for s in uses(root)]
+        while stack:
+            sym, ready = stack.pop()
+            if sym in done:
+                continue
+            if ready:
+                done.add(sym)
+                order.append(sym)
+            else:
+                stack.append((sym, True))
+                stack.extend((s, False) for s in uses(values[sym]))
+    return order
+
+
+__all__ = ["stage_source"]
