@@ -161,7 +161,7 @@ class BlockComponent(Component):
         return True
 
     def derivatives(self, t, x) -> list:
-        """dx/dt [state units/s] at (t, x) (a list) with the current inputs, as a list."""
+        """dx/dt [state units/s] at (t, x) with the current inputs, as a list."""
         return self._call(self._f, t, x, self.u)
 
     def do_step(self, t, h):
