@@ -19,7 +19,7 @@ import numpy as np
 
 from .clock import Clock
 from .component import BlockComponent, as_slice, check_outputs, rk4_step
-from .results import Recorder, SimulationError
+from .results import Recorder, SimulationError, recorded_variables
 from .schedule import build_schedule
 
 log = logging.getLogger(__name__)
@@ -151,30 +151,15 @@ class Engine:
     def _recorder(self, record, capacity) -> tuple[Recorder, set]:
         """The recorder of ``record`` and the outputs it reads, {(component, port)}."""
         names, getters, outputs = [], [], set()
-        if record is None:
-            record = [f"{c}.{p}" for c, comp in self.components.items() for p in comp.outputs]
-        for ref in record:
-            cname, _, var = ref.partition(".")
-            comp = self.system[cname]
-            base = var.split("[")[0]
-            if base in comp.outputs:
-                sl = comp.output_slices[base]
-                elems = comp.outputs[base].elements
-                for k, elem in enumerate(elems):
-                    if var in (base, elem):
-                        names.append(f"{cname}.{elem}")
-                        getters.append(lambda y=comp.y, i=sl.start + k: y[i])
-                outputs.add((cname, base))
-                continue
-            probes = comp.probes()
-            hits = [n for n in probes if n == var or n.split("[")[0] == var]
-            if not hits:
-                raise KeyError(f"cannot record {ref!r}: {cname} has no output or state "
-                               f"{var!r}; outputs: {', '.join(comp.outputs)}; "
-                               f"states: {', '.join(probes) or 'none'}")
-            for n in hits:
-                names.append(f"{cname}.{n}")
-                getters.append(probes[n])
+        probes = {cname: comp.probes() for cname, comp in self.components.items()}
+        for cname, name, port, where in recorded_variables(self.system, record,
+                                                           lambda c: probes[c.name]):
+            names.append(name)
+            if port is not None:
+                getters.append(lambda y=self.components[cname].y, i=where: y[i])
+                outputs.add((cname, port))
+            else:
+                getters.append(probes[cname][where])
         return Recorder(names, getters, capacity), outputs
 
     # -- the run ---------------------------------------------------------------------------------

@@ -240,10 +240,7 @@ def _free_inputs(system) -> list[str]:
     """Input elements not driven by a connection (fixed or left open)."""
     refs = []
     for cname, comp in system.components.items():
-        driven = np.zeros(len(comp.u), dtype=bool)
-        for con in system.connections:
-            if con.target_ref.component == cname:
-                driven[con.target_ref.slice] = True
+        driven = system.driven_inputs(cname)
         for pname, port in comp.inputs.items():
             sl = comp.input_slices[pname]
             refs += [f"{cname}.{e}" for e, d in zip(port.elements, driven[sl]) if not d]

@@ -25,6 +25,34 @@ class NonFiniteError(SimulationError):
     """A NaN or infinity appeared in an output or a state."""
 
 
+def recorded_variables(system, record, probe_names) -> list[tuple]:
+    """What ``record`` names, in order: ``(component, column name, port, index into y)`` per
+    output element and ``(component, column name, None, probe name)`` per other variable.
+    ``record``: 'component.port', 'component.port[i]' or 'component.variable' references
+    (None: every output); ``probe_names(component) -> names``: what else it can record (states).
+    Unknown references raise KeyError naming the component's outputs and variables."""
+    if record is None:
+        record = [f"{c}.{p}" for c, comp in system.components.items() for p in comp.outputs]
+    found = []
+    for ref in record:
+        cname, _, var = ref.partition(".")
+        comp = system[cname]
+        base = var.split("[")[0]
+        if base in comp.outputs:
+            start = comp.output_slices[base].start
+            found += [(cname, f"{cname}.{elem}", base, start + k)
+                      for k, elem in enumerate(comp.outputs[base].elements) if var in (base, elem)]
+            continue
+        names = list(probe_names(comp))
+        hits = [n for n in names if n == var or n.split("[")[0] == var]
+        if not hits:
+            raise KeyError(f"cannot record {ref!r}: {cname} has no output or state "
+                           f"{var!r}; outputs: {', '.join(comp.outputs)}; "
+                           f"states: {', '.join(names) or 'none'}")
+        found += [(cname, f"{cname}.{n}", None, n) for n in hits]
+    return found
+
+
 class Recorder:
     """Chosen variables at the output points, written straight into the result array.
 

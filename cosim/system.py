@@ -163,17 +163,24 @@ class System:
         self[component].set_parameters(**values)
 
     # -- checks --------------------------------------------------------------------------------
+    def driven_inputs(self, cname: str, fixed: bool = False) -> np.ndarray:
+        """Per input element of ``cname``: driven by a connection (or, with ``fixed``, given a
+        value by set_input)."""
+        driven = np.zeros(len(self.components[cname].u), dtype=bool)
+        for con in self.connections:
+            if con.target_ref.component == cname:
+                driven[con.target_ref.slice] = True
+        if fixed:
+            for (c, _), (ref, _) in self.fixed_inputs.items():
+                if c == cname:
+                    driven[ref.slice] = True
+        return driven
+
     def validate(self) -> None:
         """Every input element must be connected or given a value."""
         missing = []
         for cname, comp in self.components.items():
-            covered = np.zeros(len(comp.u), dtype=bool)
-            for con in self.connections:
-                if con.target_ref.component == cname:
-                    covered[con.target_ref.slice] = True
-            for (c, _), (ref, _) in self.fixed_inputs.items():
-                if c == cname:
-                    covered[ref.slice] = True
+            covered = self.driven_inputs(cname, fixed=True)
             for pname, sl in comp.input_slices.items():
                 if not covered[sl].all():
                     missing.append(f"{cname}.{pname}")

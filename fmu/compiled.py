@@ -24,7 +24,7 @@ import numpy as np
 
 from cosim.clock import Clock
 from cosim.engines import Engine, MonolithicEngine
-from cosim.results import NonFiniteError, SimulationError
+from cosim.results import NonFiniteError, SimulationError, recorded_variables
 
 from . import build, nesting
 from .codegen import ARRAY_CODE, ExportError, FusedModel
@@ -140,33 +140,20 @@ class CompiledEngine(Engine):
 
     def _record_plan(self, record):
         """(names, array codes, indices) of the recorded columns, named as the Python engines."""
-        model = self.model
+        layouts = self.model.layouts
+        states = {c: [e for s in lay.block.equations.states for e in s.elements]
+                  for c, lay in layouts.items()}
         names, arrays, indices = [], [], []
-        if record is None:
-            record = [f"{c}.{p}" for c, comp in self.components.items() for p in comp.outputs]
-        for ref in record:
-            cname, _, var = ref.partition(".")
-            comp = self.system[cname]
-            lay = model.layouts[cname]
-            base = var.split("[")[0]
-            if base in comp.outputs:
-                start = comp.output_slices[base].start
-                for k, elem in enumerate(comp.outputs[base].elements):
-                    if var in (base, elem):
-                        names.append(f"{cname}.{elem}")
-                        arrays.append(ARRAY_CODE["Y"])
-                        indices.append(lay.y_off + start + k)
-                continue
-            states = [e for s in lay.block.equations.states for e in s.elements]
-            hits = [i for i, n in enumerate(states) if n == var or n.split("[")[0] == var]
-            if not hits:
-                raise KeyError(f"cannot record {ref!r}: {cname} has no output or state "
-                               f"{var!r}; outputs: {', '.join(comp.outputs)}; "
-                               f"states: {', '.join(states) or 'none'}")
-            for i in hits:
-                names.append(f"{cname}.{states[i]}")
+        for cname, name, port, where in recorded_variables(self.system, record,
+                                                           lambda comp: states[comp.name]):
+            lay = layouts[cname]
+            names.append(name)
+            if port is not None:
+                arrays.append(ARRAY_CODE["Y"])
+                indices.append(lay.y_off + where)
+            else:
                 arrays.append(ARRAY_CODE["X"])
-                indices.append(lay.x_off + i)
+                indices.append(lay.x_off + states[cname].index(where))
         return names, arrays, indices
 
     def _load_values(self, handle):

@@ -970,24 +970,21 @@ class FMUComponent(Component):
             self._read_outputs(t)
             return dx, np.array([self.y[i] for i in rows])
 
+        def central(vector, j):
+            """(d der(x), d y) / d vector[j] by central differences."""
+            step = 1e-6 * max(1.0, abs(vector[j]))
+            hi, lo = vector.copy(), vector.copy()
+            hi[j] += step
+            lo[j] -= step
+            (fp, gp), (fm, gm) = (evaluate(v, u0) if vector is x0 else evaluate(x0, v)
+                                  for v in (hi, lo))
+            return (fp - fm) / (2 * step), (gp - gm) / (2 * step)
+
         try:
             for i in range(self.nx):
-                step = 1e-6 * max(1.0, abs(x0[i]))
-                xp, xm = x0.copy(), x0.copy()
-                xp[i] += step
-                xm[i] -= step
-                (fp, gp), (fm, gm) = evaluate(xp, u0), evaluate(xm, u0)
-                A[:, i] = (fp - fm) / (2 * step)
-                C[rows, i] = (gp - gm) / (2 * step)
+                A[:, i], C[rows, i] = central(x0, i)
             for sig in ins:
-                j = sig.index
-                step = 1e-6 * max(1.0, abs(u0[j]))
-                up, um = u0.copy(), u0.copy()
-                up[j] += step
-                um[j] -= step
-                (fp, gp), (fm, gm) = evaluate(x0, up), evaluate(x0, um)
-                B[:, j] = (fp - fm) / (2 * step)
-                D[rows, j] = (gp - gm) / (2 * step)
+                B[:, sig.index], D[rows, sig.index] = central(u0, sig.index)
         finally:
             self.u[:] = u0.tolist()
             self._write_inputs(t)

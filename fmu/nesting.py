@@ -30,6 +30,7 @@ import numpy as np
 import sympy as sp
 
 from . import build
+from .fmi_calls import type_name
 
 NEST_SOURCE = "sk_nest.c"
 #: FMI variable type -> the runtime's type code (FMI 2.0 Integer and FMI 3.0 Int32 share one)
@@ -41,9 +42,7 @@ _TYPE = {"Real": "SK_NEST_REAL", "Integer": "SK_NEST_INTEGER", "Boolean": "SK_NE
 
 
 def _type_code(comp, fmi_type: str) -> str:
-    if fmi_type == "Enumeration":  # FMI 2.0: Integer; FMI 3.0: Int64
-        return "SK_NEST_INTEGER" if comp.fmi_version == 2 else "SK_NEST_INT64"
-    return _TYPE[fmi_type]
+    return _TYPE[type_name(comp.fmi_version, fmi_type)]  # an enumeration as FMI passes it
 
 
 def is_fmu(component) -> bool:

@@ -26,6 +26,7 @@ from cosim.scenarios import duct_cleaning
 from cosim.system import System
 from fmu import build
 from fmu.compiled import CompiledEngine, cache_dir, make_compiled_engine
+from helpers import Blowup, Gain
 
 pytestmark = pytest.mark.skipif(build.find_compiler() is None, reason="no C compiler")
 
@@ -46,24 +47,6 @@ def assert_same(result, reference, rtol=1e-9):
         scale = max(float(np.max(np.abs(reference[name]))), 1e-300)
         err = float(np.max(np.abs(result[name] - reference[name])))
         assert err <= rtol * scale, f"{name}: max difference {err:.3g}, scale {scale:.3g}"
-
-
-class Blowup(Block):
-    """x' = x^2, x(0) = x0: x = x0 / (1 - x0 t), infinite at t = 1/x0."""
-
-    def declare(self, eq):
-        x = eq.state("x", 1, "1", start=1.0)
-        eq.der(x, x ** 2)
-        eq.output("y", x, "1")
-
-
-class Gain(Block):
-    """y = k u (direct feedthrough, no state)."""
-
-    def declare(self, eq):
-        k = eq.parameter("k", 2.0, "1")
-        u = eq.input("u", 1, "1")
-        eq.output("y", k * u, "1")
 
 
 def test_duct_cleaning_equals_monolithic():

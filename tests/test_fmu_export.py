@@ -24,7 +24,6 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from blocks.block import Block
 from blocks.motor import MotorSaturation
 from blocks.platform import SkidSteerPlatform
 from cosim.engines import make_engine
@@ -33,6 +32,7 @@ from cosim.system import System
 from fmu import build
 from fmu.codegen import ExportError
 from fmu.export import export
+from helpers import Blowup
 
 pytestmark = pytest.mark.skipif(build.find_compiler() is None, reason="no C compiler")
 
@@ -49,15 +49,6 @@ def assert_same(result, reference, names, rtol=1e-9):
         scale = max(float(np.max(np.abs(reference[name]))), 1e-300)
         err = float(np.max(np.abs(np.asarray(result[name]) - reference[name])))
         assert err <= rtol * scale, f"{name}: max difference {err:.3g}, scale {scale:.3g}"
-
-
-class Blowup(Block):
-    """x' = x^2, x(0) = 1: x = 1/(1 - t) overflows just after t = 1."""
-
-    def declare(self, eq):
-        x = eq.state("x", 1, "1", start=1.0)
-        eq.der(x, x ** 2)
-        eq.output("y", x, "1")
 
 
 # -- session fixtures: each FMU and the C host are built once ----------------------------------
@@ -131,7 +122,6 @@ _LOGGER2 = fmpy.fmi2.fmi2CallbackLoggerTYPE(_log)
 
 def _log3(env, status, category, message):
     MESSAGES.append(message.decode(errors="replace"))
-
 
 
 def fmi2_callbacks():

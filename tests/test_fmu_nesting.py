@@ -21,6 +21,7 @@ from cosim.results import SimulationError
 from cosim.system import System
 from fmu import build
 from fmu.codegen import ExportError
+from helpers import Gain
 
 pytestmark = pytest.mark.skipif(build.find_compiler() is None, reason="no C compiler")
 
@@ -36,15 +37,6 @@ class Lag(Block):
         x = eq.state("x", 1, "1", start=1.0)
         eq.der(x, (u - x) / tau)
         eq.output("y", x, "1")
-
-
-class Gain(Block):
-    """y = k u (direct feedthrough)."""
-
-    def declare(self, eq):
-        k = eq.parameter("k", 2.0, "1")
-        u = eq.input("u", 1, "1")
-        eq.output("y", k * u, "1")
 
 
 def loop(test_fmus, lag_substeps=2, version=2, **integrator_parameters) -> System:
