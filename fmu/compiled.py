@@ -45,7 +45,9 @@ from .csource import ExportError
 
 log = logging.getLogger(__name__)
 
-_RUNTIME_SOURCES = ("sk_runtime.c", "sk_engine.c")
+#: sk_math.c: the generated code's math functions, the exported FMUs' own (one semantics: the
+#: compiled engine and every FMU binary compute the same bits)
+_RUNTIME_SOURCES = ("sk_runtime.c", "sk_math.c", "sk_engine.c")
 
 
 def cache_dir() -> Path:
@@ -113,7 +115,7 @@ def _toolchain_digest(compiler: str, runtime) -> str:
     if compiler not in _TOOLCHAINS:
         _TOOLCHAINS[compiler] = build.compiler_identity(compiler)
     h = hashlib.sha256()
-    for name in ("sk_runtime.h", "sk_dynlib.h", *runtime):
+    for name in ("sk_runtime.h", "sk_math.h", "sk_dynlib.h", *runtime):
         h.update((build.RUNTIME_DIR / name).read_bytes())
     h.update(" ".join(build.CFLAGS).encode() + _TOOLCHAINS[compiler].encode())
     return h.hexdigest()

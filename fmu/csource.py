@@ -71,12 +71,24 @@ def transfer_lines(transfers, what: str = "U", src: str = "Y", offsets: bool = T
     return lines
 
 
+#: SymPy functions -> the portable math functions of fmu/runtime/sk_math.c, which compute the
+#: same bits on every platform (libm's differ between glibc, msvcrt and MinGW-w64 in the last
+#: bit). Exact in IEEE 754, so libm's everywhere: sqrt, fabs, floor, ceil, fmin, fmax. The
+#: rest SymPy's C99 printer knows (log10, log2, exp2, expm1, log1p, cbrt, hypot, erf, erfc,
+#: gamma, loggamma, asinh, acosh, atanh) stay libm's: no block uses them, and their last bit
+#: may differ between platforms (docs/fmu-export.md, "Math functions").
+PORTABLE_FUNCTIONS = {name: f"sk_{name}" for name in (
+    "sin", "cos", "tan", "exp", "log", "sinh", "cosh", "tanh", "atan", "atan2", "asin",
+    "acos")}
+
+
 class CPrinter(C99CodePrinter):
     """SymPy's C99 printer with the blocks' symbols mapped to C names (``names``: symbol ->
-    text such as ``X[3]``), integers printed as doubles, and Piecewise as nested ``?:``."""
+    text such as ``X[3]``), integers printed as doubles, Piecewise as nested ``?:``, and the
+    elementary functions and powers as the portable ``sk_*`` of fmu/runtime/sk_math.c."""
 
     def __init__(self, names: dict):
-        super().__init__()
+        super().__init__({"user_functions": PORTABLE_FUNCTIONS})
         self.symbol_names = names
 
     def _print_Symbol(self, expr):
@@ -87,6 +99,14 @@ class CPrinter(C99CodePrinter):
     def _print_Integer(self, expr):
         # doubles everywhere: no integer division in ((c) ? 1 : 0) / ((d) ? 2 : 3)
         return f"{int(expr)}.0"
+
+    def _print_Pow(self, expr):
+        """x**-1 as 1.0/x and x**(1/2) as sqrt(x) (exact in IEEE 754, as SymPy prints them);
+        every other power as ``sk_pow`` (also x**(1/3), which SymPy would print as cbrt: a
+        negative base gives NaN, as in the Python engines' numpy power)."""
+        if expr.exp.is_number and float(expr.exp) in (-1.0, 0.5):
+            return super()._print_Pow(expr)
+        return f"sk_pow({self._print(expr.base)}, {self._print(expr.exp)})"
 
     def _print_Piecewise(self, expr):
         """Nested ``?:`` on one line (SymPy's own spreads each branch over lines)."""

@@ -30,8 +30,8 @@ from .codegen import INDEPENDENT, INPUT, OUTPUT, PARAMETER, FusedModel
 from .csource import ExportError, c_string
 
 GENERATION_TOOL = "skidsteer-cosim 0.1.0 (fmu.export)"
-RUNTIME_FILES = {2: ("sk_runtime.h", "sk_runtime.c", "fmi2_cs.c"),
-                 3: ("sk_runtime.h", "sk_runtime.c", "fmi3_cs.c")}
+RUNTIME_FILES = {2: ("sk_runtime.h", "sk_runtime.c", "sk_math.h", "sk_math.c", "fmi2_cs.c"),
+                 3: ("sk_runtime.h", "sk_runtime.c", "sk_math.h", "sk_math.c", "fmi3_cs.c")}
 HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
            3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 #: the runtime of nested FMUs (with the platform layer it loads their binaries through)
@@ -99,7 +99,8 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
             shutil.copy(build.RUNTIME_DIR / name, src / name)
         for name in HEADERS[fmi_version]:
             shutil.copy(build.INCLUDE_DIR / f"fmi{fmi_version}" / name, src / name)
-        c_files = ["sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{fmi_version}_cs.c"]
+        c_files = ["sk_model.c", "sk_start_values.c", "sk_runtime.c", "sk_math.c",
+                   f"fmi{fmi_version}_cs.c"]
         if model.nested:  # the nested FMUs, extracted, under resources/<instance>/
             for name in NEST_FILES:
                 shutil.copy(build.RUNTIME_DIR / name, src / name)

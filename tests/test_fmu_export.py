@@ -267,8 +267,8 @@ def test_validates_without_problems(loop_fmus, version):
 def test_contents_and_binary_needs_only_libc_libm(unpacked, version):
     folder = unpacked[version]
     sources = {p.name for p in (folder / "sources").iterdir()}
-    assert {"sk_model.c", "sk_start_values.c", "sk_runtime.c", f"fmi{version}_cs.c",
-            f"fmi{version}Functions.h"} <= sources
+    assert {"sk_model.c", "sk_start_values.c", "sk_runtime.c", "sk_math.c", "sk_math.h",
+            f"fmi{version}_cs.c", f"fmi{version}Functions.h"} <= sources
     assert ("buildDescription.xml" in sources) == (version == 3)
     assert "Python" not in (folder / "sources" / "sk_model.c").read_text()
     libs = set(build.needed_libraries(_binary(folder, version)))
@@ -280,7 +280,7 @@ def test_sources_rebuild_with_strict_flags(unpacked, workdir):
     folder = unpacked[2]
     root = ET.parse(folder / "modelDescription.xml").getroot()
     files = [folder / "sources" / f.get("name") for f in root.iter("File")]
-    assert len(files) == 4
+    assert len(files) == 5
     out = build.compile_shared(files, workdir / "rebuilt.so", [folder / "sources"])
     assert set(build.needed_libraries(out)) <= ALLOWED_LIBS
 
