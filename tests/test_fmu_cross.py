@@ -93,7 +93,7 @@ def test_each_platform_gets_its_binary_beside_the_sources(cross_loop):
     expected = {build.target(p).folder(version) for p in platforms}
     assert {p.name for p in (folder / "binaries").iterdir()} == expected
     sources = {p.name for p in (folder / "sources").iterdir()}
-    assert {"sk_model.c", "sk_runtime.c", f"fmi{version}_cs.c"} <= sources
+    assert {"sk_model.c", "sk_runtime.c", "sk_math.c", f"fmi{version}_cs.c"} <= sources
     assert ("buildDescription.xml" in sources) == (version == 3)
     assert set(build.needed_libraries(_library(folder, version, "linux64"))) <= \
         {"libc.so.6", "libm.so.6"}
@@ -239,9 +239,9 @@ def test_arm_binary_under_qemu_equals_native(crossdir, loop_run):
         pytest.skip(f"no aarch64 C library under {AARCH64_ROOT} (libc6-arm64-cross)")
     rows = _run([qemu, "-L", str(AARCH64_ROOT), str(_host(crossdir, "aarch64-linux"))],
                 folder, version, "aarch64-linux")
-    # the same IEEE arithmetic (no fused multiply-add: -ffp-contract=off) and glibc's libm:
-    # measured bit-identical
+    # the same IEEE arithmetic (no fused multiply-add: -ffp-contract=off) and sk_math
     assert np.max(_relative(rows, native_rows)) <= 1e-12
+    assert np.array_equal(rows, native_rows), _first_difference(rows, native_rows)
 
 
 @pytest.mark.slow
@@ -253,16 +253,19 @@ def test_windows_binary_under_wine_equals_native(crossdir, loop_run, tmp_path):
         pytest.skip("wine64 not found (Debian's package wine64)")
     env = {**os.environ, "WINEPREFIX": str(tmp_path / "wine"), "WINEDEBUG": "-all"}
     rows = _run([wine, str(_host(crossdir, "win64"))], folder, version, "win64", env)
-    rel = _relative(rows, native_rows)
-    # msvcrt and MinGW-w64's libm round some sin/cos/exp/tanh results differently from glibc
-    # (outputs differ in the last bit at t = 0); the closed loop carries such differences
-    # along: measured 2.9e-13 after 1 s, 1.5e-12 after 10 s, 1.7e-11 after 60 s
-    first = np.max(np.abs(rows[0] - native_rows[0]) /
-                   np.maximum(np.max(np.abs(native_rows), axis=0), 1e-300))
-    assert first <= 1e-15
-    one_second = _relative(rows[:1001], native_rows[:1001])
-    assert np.max(one_second) <= 1e-12
-    assert np.max(rel) <= 1e-10
+    # the generated code's math is sk_math (fmu/runtime/sk_math.c), not msvcrt's or
+    # MinGW-w64's libm, and -ffp-contract=off: the same IEEE operations, the same bits (with
+    # the platforms' own libm the outputs differed by 1.7e-11 after 60 s)
+    assert np.max(_relative(rows, native_rows)) <= 1e-12
+    assert np.array_equal(rows, native_rows), _first_difference(rows, native_rows)
+
+
+def _first_difference(rows, reference) -> str:
+    """Where two runs first differ: the time and the output column."""
+    bad = np.argwhere(rows != reference)
+    i, j = bad[0]
+    return f"first difference at t = {reference[i, 0]} s, column {j}: {rows[i, j]!r} != " \
+        f"{reference[i, j]!r} ({len(bad)} values differ)"
 
 
 @pytest.mark.slow
