@@ -15,8 +15,6 @@ from fmu.codegen import FusedModel
 pytestmark = pytest.mark.needs_cc
 
 INF, NAN = math.inf, math.nan
-#: the ranges where sk_math is not within 1 ulp, and its documented bound there
-LOOSER = {("pow", "x in [0.5, 2], y in [-500, 500]"): 32.0}
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +25,7 @@ def lib(tmp_path_factory):
 @pytest.mark.parametrize("r", mathcheck.RANGES, ids=lambda r: f"{r.function}:{r.label}")
 def test_error_within_one_ulp(lib, r):
     m = mathcheck.measure(lib, r, n=3000, seed=7, sample=300)
-    assert m.worst_ulps <= LOOSER.get((r.function, r.label), 1.0), (m.worst_ulps, m.worst_at)
+    assert m.worst_ulps <= 1.0, (m.worst_ulps, m.worst_at)
 
 
 def _same(got: float, expected: float) -> bool:

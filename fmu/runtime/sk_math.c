@@ -10,8 +10,9 @@
  * Method per function (r: the reduced argument, carried as a double-double r + rl):
  *  exp   x = k ln2 + r, |r| <= ln2/2 (Cody-Waite, ln2 in two parts); e^r by its Taylor series
  *        to r^14 (truncation < 2^-63); 1 + r added exactly (two-sum); 2^k by the exponent bits.
- *  log   x = 2^k m, m in [sqrt(1/2), sqrt(2)); f = m - 1 (exact); log(1+f) = f - f^2/2 +
- *        s (f^2/2 + R(s^2)), s = f / (2 + f), R the series of 2 atanh(s)/s - 2 to s^22.
+ *  log   x = 2^k m, m in [sqrt(1/2), sqrt(2)); m = c (1 + f), c = j/64 nearest m (a table of
+ *        log c in double-double), f = (m - c)/c in double-double (m - c exact), |f| <= 1/90;
+ *        log(1 + f) by its Taylor series to f^11, f - f^2/2 exactly: about 2^-68 relative.
  *  sin, cos, tan  x = n pi/2 + r, |r| <= pi/4: |x| < 2^19 pi/2 by Cody-Waite (pi/2 in four
  *        parts, 152 bits: exact products with n), larger |x| by Payne-Hanek (the bits of 2/pi
  *        in integer arithmetic, 192-bit window: exact for every double); Taylor series of sin
@@ -24,13 +25,12 @@
  *  atan2, asin, acos  atan of a double-double quotient: y/x, x/sqrt(1-x^2), sqrt(1-x^2)/x with
  *        (1-x)(1+x) exact; quadrant and special values as C99 Annex F.
  *  pow   integer |y| <= 64 and 2^-15 <= |x| <= 2^15: binary powering in double-double
- *        (1/x^n by a double-double division); otherwise e^(y log x) with log x in
- *        double-double (about 2^-58 relative) and e^ of a double-double argument.
+ *        (1/x^n by a double-double division); otherwise e^(y log x) with log x and the
+ *        product in double-double and e^ of a double-double argument.
  *
  * Accuracy (benchmarks/sk_math_ulps.py, against mpmath): see docs/fmu-export.md ("Math
- * functions"); at most 1 ulp everywhere except pow with a non-integer exponent and large
- * |y log x| (error about 2^-5 |y log x| ulp) and results in the subnormal range (double
- * rounding: up to 1 ulp of the subnormal). */
+ * functions"); at most 1 ulp everywhere, results in the subnormal range (double rounding) in ulps of
+ * the subnormal. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -157,13 +157,41 @@ double sk_exp(double x)
 
 /* ---- log --------------------------------------------------------------------------------- */
 
-/* log x = hi + lo (about 2^-58 relative) for finite x > 0 */
+/* log(j/64), j = 45..91, as double-double */
+static const dd LOG_J64[47] = {
+    {-0x1.68ac83e9c6a14p-2, -0x1.a64eadd740178p-58}, {-0x1.522ae0738a3d8p-2, 0x1.8f7e9b38a6979p-57},
+    {-0x1.3c25277333184p-2, 0x1.2ad27e50a8ec6p-56}, {-0x1.269621134db92p-2, -0x1.e0efadd9db02bp-56},
+    {-0x1.1178e8227e47cp-2, 0x1.0e63a5f01c691p-57}, {-0x1.f991c6cb3b379p-3, -0x1.f665066f980a2p-57},
+    {-0x1.d1037f2655e7bp-3, -0x1.60629242471a2p-57}, {-0x1.a93ed3c8ad9e3p-3, -0x1.bcafa9de97203p-57},
+    {-0x1.823c16551a3c2p-3, 0x1.1232ce70be781p-57}, {-0x1.5bf406b543db2p-3, 0x1.1f5b44c0df7e7p-61},
+    {-0x1.365fcb0159016p-3, -0x1.7d411a5b944adp-58}, {-0x1.1178e8227e47cp-3, 0x1.0e63a5f01c691p-58},
+    {-0x1.da727638446a2p-4, -0x1.401fa71733019p-58}, {-0x1.9335e5d594989p-4, 0x1.478a85704ccb7p-58},
+    {-0x1.4d3115d207eacp-4, -0x1.769f42c7842ccp-58}, {-0x1.08598b59e3a07p-4, 0x1.dd7009902bf32p-58},
+    {-0x1.894aa149fb343p-5, -0x1.a8be97660a23dp-60}, {-0x1.0415d89e74444p-5, -0x1.c05cf1d753622p-59},
+    {-0x1.0205658935847p-6, -0x1.27c8e8416e71fp-60}, {0x0.0p+0, 0x0.0p+0},
+    {0x1.fc0a8b0fc03e4p-7, -0x1.83092c59642a1p-62}, {0x1.f829b0e783300p-6, 0x1.33e3f04f1ef23p-60},
+    {0x1.77458f632dcfcp-5, 0x1.18d3ca87b9296p-59}, {0x1.f0a30c01162a6p-5, 0x1.85f325c5bbacdp-59},
+    {0x1.341d7961bd1d1p-4, -0x1.b599f227becbbp-58}, {0x1.6f0d28ae56b4cp-4, -0x1.906d99184b992p-58},
+    {0x1.a926d3a4ad563p-4, 0x1.942f48aa70ea9p-58}, {0x1.e27076e2af2e6p-4, -0x1.61578001e0162p-60},
+    {0x1.0d77e7cd08e59p-3, 0x1.9a5dc5e9030acp-57}, {0x1.29552f81ff523p-3, 0x1.301771c407dbfp-57},
+    {0x1.44d2b6ccb7d1ep-3, 0x1.9f4f6543e1f88p-57}, {0x1.5ff3070a793d4p-3, -0x1.bc60efafc6f6ep-58},
+    {0x1.7ab890210d909p-3, 0x1.be36b2d6a0608p-59}, {0x1.9525a9cf456b4p-3, 0x1.d904c1d4e2e26p-57},
+    {0x1.af3c94e80bff3p-3, -0x1.398cff3641985p-58}, {0x1.c8ff7c79a9a22p-3, -0x1.4f689f8434012p-57},
+    {0x1.e27076e2af2e6p-3, -0x1.61578001e0162p-59}, {0x1.fb9186d5e3e2bp-3, -0x1.caaae64f21acbp-57},
+    {0x1.0a324e27390e3p-2, 0x1.7dcfde8061c03p-56}, {0x1.1675cababa60ep-2, 0x1.ce63eab883717p-61},
+    {0x1.22941fbcf7966p-2, -0x1.76f5eb09628afp-56}, {0x1.2e8e2bae11d31p-2, -0x1.8f4cdb95ebdf9p-56},
+    {0x1.3a64c556945eap-2, -0x1.c68651945f97cp-57}, {0x1.4618bc21c5ec2p-2, 0x1.f42decdeccf1dp-56},
+    {0x1.51aad872df82dp-2, 0x1.3927ac19f55e3p-59}, {0x1.5d1bdbf5809cap-2, 0x1.4236383dc7fe1p-56},
+    {0x1.686c81e9b14afp-2, -0x1.ddea0f7f58e3dp-57}};
+
+/* log x = hi + lo (about 2^-68 relative) for finite x > 0: x = 2^k m, m in [sqrt(1/2),
+ * sqrt(2)), m = c (1 + f) with c = j/64 nearest m, log x = k ln2 + log c + log(1 + f) */
 static dd log_core(double x)
 {
     uint64_t u = bits_of(x);
-    int k = 0;
-    double m, f, s, z, R, kd;
-    dd sq, t;
+    int k = 0, j;
+    double m, c, d, T, kd;
+    dd f, p, sq, s, a, b;
     if (u < 0x0010000000000000ULL) {  /* subnormal */
         x *= 0x1p54;
         k = -54;
@@ -175,22 +203,25 @@ static dd log_core(double x)
         m *= 0.5;
         k += 1;
     }
-    f = m - 1.0;  /* exact */
-    s = f / (2.0 + f);
-    z = s * s;
-    R = z * (0x1.5555555555555p-1 + z * (0x1.999999999999ap-2 + z * (0x1.2492492492492p-2 +
-        z * (0x1.c71c71c71c71cp-3 + z * (0x1.745d1745d1746p-3 + z * (0x1.3b13b13b13b14p-3 +
-        z * (0x1.1111111111111p-3 + z * (0x1.e1e1e1e1e1e1ep-4 + z * (0x1.af286bca1af28p-4 +
-        z * (0x1.8618618618618p-4 + z * 0x1.642c8590b2164p-4))))))))));
-    sq = two_prod(f, f);  /* f^2 exactly; halved below (exact) */
+    j = (int)(m * 64.0 + 0.5);
+    c = j / 64.0;
+    d = m - c;  /* exact (Sterbenz) */
+    /* f = d / c in double-double, |f| <= 1/90 */
+    f.hi = d / c;
+    p = two_prod(f.hi, c);
+    f.lo = ((d - p.hi) - p.lo) / c;
+    /* log(1 + f) = f - f^2/2 + f^3 (1/3 - f/4 + ... + f^8/11), the first two terms exact */
+    T = f.hi * f.hi * f.hi * (0x1.5555555555555p-2 + f.hi * (-0x1.0000000000000p-2 +
+        f.hi * (0x1.999999999999ap-3 + f.hi * (-0x1.5555555555555p-3 + f.hi * (0x1.2492492492492p-3 +
+        f.hi * (-0x1.0000000000000p-3 + f.hi * (0x1.c71c71c71c71cp-4 + f.hi * (-0x1.999999999999ap-4 +
+        f.hi * 0x1.745d1745d1746p-4))))))));
+    sq = two_prod(f.hi, f.hi);
+    s = two_sum(f.hi, -0.5 * sq.hi);
     kd = (double)k;
-    t = two_sum(kd * LN2_HI, f);
-    {
-        dd t2 = two_sum(t.hi, -0.5 * sq.hi);
-        double lo = t.lo + t2.lo - 0.5 * sq.lo + s * (0.5 * sq.hi + R) + kd * LN2_LO +
-                    kd * LN2_LO2;
-        return fast_two_sum(t2.hi, lo);
-    }
+    a = two_sum(kd * LN2_HI, LOG_J64[j - 45].hi);
+    b = two_sum(a.hi, s.hi);
+    return fast_two_sum(b.hi, a.lo + b.lo + (s.lo - 0.5 * sq.lo + f.lo * (1.0 - f.hi) + T) +
+                        LOG_J64[j - 45].lo + kd * LN2_LO + kd * LN2_LO2);
 }
 
 double sk_log(double x)
