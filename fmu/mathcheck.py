@@ -114,19 +114,19 @@ def _near_pio2_multiples(rng, n):
 
 RANGES = [
     Range("sin", "[-pi, pi] (headings)", _u(-math.pi, math.pi)),
-    Range("sin", "|x| in [1e-8, 1e5]", _lu(1e-8, 1e5)),
-    Range("sin", "near k pi/2, |k| < 2e5", _near_pio2_multiples),
-    Range("sin", "|x| in [1e6, 1e308] (Payne-Hanek)", _lu(1e6, 1e308)),
+    Range("sin", "+-[1e-8, 1e5]", _lu(1e-8, 1e5)),
+    Range("sin", "near k pi/2, -2e5 < k < 2e5", _near_pio2_multiples),
+    Range("sin", "+-[1e6, 1e308] (Payne-Hanek)", _lu(1e6, 1e308)),
     Range("cos", "[-pi, pi] (headings)", _u(-math.pi, math.pi)),
-    Range("cos", "|x| in [1e-8, 1e5]", _lu(1e-8, 1e5)),
-    Range("cos", "near k pi/2, |k| < 2e5", _near_pio2_multiples),
-    Range("cos", "|x| in [1e6, 1e308] (Payne-Hanek)", _lu(1e6, 1e308)),
+    Range("cos", "+-[1e-8, 1e5]", _lu(1e-8, 1e5)),
+    Range("cos", "near k pi/2, -2e5 < k < 2e5", _near_pio2_multiples),
+    Range("cos", "+-[1e6, 1e308] (Payne-Hanek)", _lu(1e6, 1e308)),
     Range("tan", "[-pi/2, pi/2]", _u(-math.pi / 2, math.pi / 2)),
-    Range("tan", "|x| in [1e-8, 1e10]", _lu(1e-8, 1e10)),
+    Range("tan", "+-[1e-8, 1e10]", _lu(1e-8, 1e10)),
     Range("exp", "[-1, 1]", _u(-1, 1)),
     Range("exp", "[-745, 709.7]", _u(-745, 709.7)),
     Range("log", "[0.5, 2]", _u(0.5, 2)),
-    Range("log", "x in [1e-308, 1e308]", _lu(1e-308, 1e308, False)),
+    Range("log", "[1e-308, 1e308]", _lu(1e-308, 1e308, False)),
     Range("pow", "x in [1e-3, 1e3], y integer in [-8, 8]",
           lambda rng, n: (_loguniform(rng, n, 1e-3, 1e3), rng.integers(-8, 9, n).astype(float))),
     Range("pow", "x in [1e-3, 1e3], y in [-4, 4]",
@@ -138,16 +138,16 @@ RANGES = [
     Range("cosh", "[-710, 710]", _u(-710, 710)),
     Range("tanh", "[-1, 1] (wheel slip)", _u(-1, 1)),
     Range("tanh", "[-25, 25]", _u(-25, 25)),
-    Range("atan", "|x| in [1e-10, 1e10]", _lu(1e-10, 1e10)),
+    Range("atan", "+-[1e-10, 1e10]", _lu(1e-10, 1e10)),
     Range("atan2", "y, x in +-[1e-5, 1e5]",
           lambda rng, n: (_loguniform(rng, n, 1e-5, 1e5), _loguniform(rng, n, 1e-5, 1e5))),
     Range("atan2", "y, x in +-[1e-300, 1e300]",
           lambda rng, n: (_loguniform(rng, n, 1e-300, 1e300), _loguniform(rng, n, 1e-300, 1e300))),
     Range("asin", "[-1, 1]", _u(-1, 1)),
-    Range("asin", "1 - |x| in [1e-16, 1e-2]",
+    Range("asin", "1 - abs(x) in [1e-16, 1e-2]",
           lambda rng, n: (1 - _loguniform(rng, n, 1e-16, 1e-2, False)) * rng.choice([-1.0, 1.0], n)),
     Range("acos", "[-1, 1]", _u(-1, 1)),
-    Range("acos", "1 - |x| in [1e-16, 1e-2]",
+    Range("acos", "1 - abs(x) in [1e-16, 1e-2]",
           lambda rng, n: (1 - _loguniform(rng, n, 1e-16, 1e-2, False)) * rng.choice([-1.0, 1.0], n)),
 ]
 
@@ -186,6 +186,7 @@ def measure(dll, r: Range, n: int, seed: int = 1, sample: int = 2000) -> Measure
 
 
 def main(argv=None) -> int:
+    """Print the accuracy table (Markdown) of every range; returns the exit status."""
     ap = argparse.ArgumentParser(prog="python -m fmu.mathcheck", description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1_000_000, help="arguments per range")
     ap.add_argument("--only", action="append", help="one function (repeat)")

@@ -577,15 +577,17 @@ double sk_atan2(double y, double x)
         if (!xn) return y / x;
         return yn ? -PI.hi : PI.hi;
     }
-    /* scale both by one power of 2 (exact) so the double-double quotient cannot over/underflow */
-    sx = ax * pow2(-ex);
-    sy = ay * pow2(-ex);
-    if (ex < -1000) {  /* pow2 cannot reach: scale in two exact steps */
+    /* scale both by one power of 2 (exact, in two steps where 2^-ex is not normal) so the
+     * double-double quotient cannot over- or underflow */
+    if (ex < -1000) {
         sx = ax * 0x1p600 * pow2(-ex - 600);
         sy = ay * 0x1p600 * pow2(-ex - 600);
     } else if (ex > 1000) {
         sx = ax * 0x1p-600 * pow2(-ex + 600);
         sy = ay * 0x1p-600 * pow2(-ex + 600);
+    } else {
+        sx = ax * pow2(-ex);
+        sy = ay * pow2(-ex);
     }
     q = dd_div((dd){sy, 0.0}, (dd){sx, 0.0});
     return angle(q, xn, yn);
