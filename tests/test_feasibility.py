@@ -74,8 +74,8 @@ def test_wall_load_limits_match_the_closed_form():
     brush = BrushArmLoad("brush")
     mu, h, y_c, t = brush["mu"], brush["D_Y"], brush["D_X"] / 2, brush["W"] / 2
     limits = wall_load_limits(PLANT, brush)
-    assert limits.tip_force == pytest.approx(M * G / ((h - y_c * mu) / t - mu), rel=1e-6)
-    assert limits.slide_force == pytest.approx(MU_Y * M * G / (1 - MU_Y * mu), rel=1e-5)
+    assert limits.tip_force == pytest.approx(M * G / ((h - y_c * mu) / t - mu), rel=1e-10)
+    assert limits.slide_force == pytest.approx(MU_Y * M * G / (1 - MU_Y * mu), rel=1e-10)
 
 
 def test_wall_reaction_option_adds_the_push_and_its_roll_moment():

@@ -41,14 +41,44 @@ def _wall_state(platform: SkidSteerPlatform, brush: BrushArmLoad, F_s: float):
     return abs(push), capacity, float(out[platform.output_slices["tip_margin"]][0])
 
 
+def _first_crossing(fn, lo: float, hi: float, xtol: float) -> float:
+    """Root of ``fn`` in [lo, hi] with fn(lo) < 0 <= fn(hi), to ``xtol``: regula falsi with the
+    Illinois modification (exact in one step for an affine fn, as the slide margin is; the tip
+    margin is a ratio of side loads). Not scipy.optimize: importing it costs the command line
+    ~0.4 s for two roots."""
+    f_lo, f_hi, side = fn(lo), fn(hi), 0
+    while hi - lo > xtol:
+        mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not lo < mid < hi:  # rounding at the bracket's end: bisect instead
+            mid = 0.5 * (lo + hi)
+        f_mid = fn(mid)
+        if f_mid == 0:
+            return mid
+        if f_mid < 0:
+            lo, f_lo = mid, f_mid
+            if side == -1:
+                f_hi *= 0.5  # the same end kept twice: halve its weight (Illinois)
+            side = -1
+        else:
+            hi, f_hi = mid, f_mid
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        if side and abs(f_mid) < 1e-15 * (abs(f_lo) + abs(f_hi)):
+            return mid
+    return 0.5 * (lo + hi)
+
+
 def wall_load_limits(platform: SkidSteerPlatform, brush: BrushArmLoad) -> WallLoadLimits:
     """:class:`WallLoadLimits` of these blocks (their parameters; F_s is varied), by root
-    finding on the blocks' outputs; ``inf`` where no force up to 1e6 N reaches the limit."""
+    finding on the blocks' outputs (to 1e-9 N); ``inf`` where no force up to 1e6 N reaches
+    the limit, 0 where even no force stays inside."""
     def first(fn):
         if fn(1e6) < 0:
             return math.inf
-        from scipy.optimize import brentq  # on use: importing scipy.optimize costs ~0.3 s
-        return brentq(fn, 0.0, 1e6, xtol=1e-9)
+        if fn(0.0) >= 0:
+            return 0.0
+        return _first_crossing(fn, 0.0, 1e6, xtol=1e-9)
 
     slide = first(lambda F: (lambda s: s[0] - s[1])(_wall_state(platform, brush, F)))
     tip = first(lambda F: -_wall_state(platform, brush, F)[2])
