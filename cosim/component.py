@@ -149,6 +149,17 @@ class BlockComponent(Component):
         """The generated ``f(t, x, u, p) -> dx/dt`` (a list) of the block."""
         return self._f
 
+    @property
+    def step_function(self):
+        """The generated ``rk4(t, x, u, p, h) -> x`` (one RK4 step, :mod:`blocks.pystep`) that
+        :meth:`do_step` calls per substep; None for a block without states."""
+        return self._rk4
+
+    def forget(self) -> None:
+        """Forget which outputs are up to date (:meth:`evaluate`'s memo): for a caller that
+        wrote ``y`` or ``x`` itself (the co-simulation engine's generated macro step)."""
+        self._evaluated.clear()
+
     def _call(self, fn, t, x, u):
         # Python floats raise where IEEE arithmetic gives inf or nan; then the call is redone
         # on numpy scalars so that the non-finite checks name the state or port at fault.

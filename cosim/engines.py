@@ -259,6 +259,16 @@ class PythonEngine(Engine):
         which ``t + h`` may miss by a rounding), with the run's Pass ``p``."""
         raise NotImplementedError
 
+    def stepper(self, p: Pass) -> Callable:
+        """``step(t, h, t_end)`` of a run with the Pass ``p``: one macro step (:meth:`advance`),
+        then the outputs at ``t_end`` [s] that ``p`` reads."""
+        advance, evaluate, segments = self.advance, self.evaluate_outputs, p.segments
+
+        def step(t, h, t_end):
+            advance(t, h, t_end, p)
+            evaluate(t_end, segments)
+        return step
+
     def run(self, start, stop, step, output_interval=None, record=None, progress=None,
             stream_to=None):
         clock = Clock(start, stop, step, output_interval)
@@ -272,10 +282,10 @@ class PythonEngine(Engine):
                 self.setup(t)
                 self.evaluate_outputs(t, segments)
                 recorder.record(t)
+                macro = self.stepper(p)
                 for tick, h_ticks in clock.macro_steps():
                     t, t_next = clock.time(tick), clock.time(tick + h_ticks)
-                    self.advance(t, h_ticks / clock.D, t_next, p)
-                    self.evaluate_outputs(t_next, segments)
+                    macro(t, h_ticks / clock.D, t_next)
                     if clock.is_output_tick(tick + h_ticks):
                         recorder.record(t_next)
                         if progress is not None:
@@ -299,9 +309,40 @@ class PythonEngine(Engine):
 
 
 class CosimEngine(PythonEngine):
-    """Held-input co-simulation, Gauss-Seidel or Jacobi (the plan's steps and refreshes)."""
+    """Held-input co-simulation, Gauss-Seidel or Jacobi (the plan's steps and refreshes).
+
+    ``fused`` (default True): a Gauss-Seidel run's macro step and output pass are one
+    generated Python function of the plan's pass (:func:`cosim.fused.fused_macro_step`),
+    native blocks printed inline, any other component (an FMU) through the per-block
+    operations; bit-identical to the per-block reference path (:meth:`advance` then
+    :meth:`evaluate_outputs`, ``fused=False``), which stays the readable definition and the
+    fallback of a part that fails. A Jacobi run takes the reference path."""
 
     name = "cosim"
+
+    def __init__(self, system, fused=True, **kwargs):
+        super().__init__(system, **kwargs)
+        self.fused = bool(fused)
+        self._macros: dict = {}  # id of a Pass -> its generated macro step (None: reference)
+
+    def macro_step(self, p: Pass) -> Optional[Callable]:
+        """The generated ``macro(t, h, t_end)`` of the run's Pass ``p`` (built once per Pass),
+        or None where the reference path runs (``fused=False``, Jacobi, no native block)."""
+        if not self.fused or self.order != "gauss-seidel":
+            return None
+        key = id(p)
+        if key not in self._macros:
+            from .fused import fused_macro_step
+            ops = (self.pull_inputs, self._step,
+                   lambda t, g: self._evaluate(t, g.component, g.outputs, g.indices, g.slice),
+                   lambda t, g: self._evaluate_group(t, g.component, g.outputs, g.indices,
+                                                     g.slice),
+                   self._iterate_loop)
+            self._macros[key] = fused_macro_step(self, p, ops)
+        return self._macros[key]
+
+    def stepper(self, p: Pass) -> Callable:
+        return self.macro_step(p) or PythonEngine.stepper(self, p)
 
     def advance(self, t, h, t_end, p):
         if self.order == "jacobi":

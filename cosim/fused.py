@@ -13,9 +13,29 @@ from __future__ import annotations
 
 from math import isfinite
 
+from .component import BlockComponent
+
 
 class Fallback(Exception):
     """A fused stage met something the reference path reports (a non-finite output)."""
+
+
+def pull_lines(engine, comp, number: dict) -> list:
+    """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed:
+    ``u{i}``/``y{j}`` are the buffers of the components numbered ``number[name]``."""
+    i, lines = number[comp.name], []
+    for src, s, d, linear in engine.incoming(comp.name):
+        j = number[src.name]
+        if isinstance(s, int):
+            value = f"y{j}[{s}]" if linear is None else \
+                f"{linear[0]!r} * y{j}[{s}] + {linear[1]!r}"
+            lines.append(f"u{i}[{d}] = {value}")
+        elif linear is None:
+            lines.append(f"u{i}[{d.start}:{d.stop}] = y{j}[{s.start}:{s.stop}]")
+        else:
+            lines.append(f"u{i}[{d.start}:{d.stop}] = [{linear[0]!r} * v + {linear[1]!r} "
+                         f"for v in y{j}[{s.start}:{s.stop}]]")
+    return lines
 
 
 def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] | None:
@@ -41,18 +61,7 @@ def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] |
             body.append(f"x{i} = c{i}.x")
 
     def pull(comp):
-        i = number[comp.name]
-        for src, s, d, linear in engine.incoming(comp.name):
-            j = number[src.name]
-            if isinstance(s, int):
-                value = f"y{j}[{s}]" if linear is None else \
-                    f"{linear[0]!r} * y{j}[{s}] + {linear[1]!r}"
-                body.append(f"u{i}[{d}] = {value}")
-            elif linear is None:
-                body.append(f"u{i}[{d.start}:{d.stop}] = y{j}[{s.start}:{s.stop}]")
-            else:
-                body.append(f"u{i}[{d.start}:{d.stop}] = [{linear[0]!r} * v + {linear[1]!r} "
-                            f"for v in y{j}[{s.start}:{s.stop}]]")
+        body.extend(pull_lines(engine, comp, number))
 
     for n, segment in enumerate(p.segments):
         if isinstance(segment, list):
@@ -137,4 +146,144 @@ def fused_outputs(engine, p):
     return outputs
 
 
-__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "Fallback"]
+
+# -- the co-simulation engine's Gauss-Seidel macro step ----------------------------------------
+def macro_step_source(engine, p) -> tuple[str, dict] | None:
+    """(source of ``make(comps, groups, ops) -> macro(t, h, t_end)``, the names it needs): the
+    Gauss-Seidel macro step of the CosimEngine ``engine`` for its bound Pass ``p``, followed by
+    the output pass at ``t_end`` (:meth:`cosim.engines.CosimEngine.advance` then
+    ``evaluate_outputs(t_end, p.segments)``); None if no component is a native block.
+
+    A native block's part (pull its inputs, its RK4 steps, its refreshes; one output group of
+    the output pass) is printed inline, each part in a ``try``: a part that raises or meets a
+    non-finite value puts the block's state back and runs again through ``ops``, the engine's
+    per-block reference operations, which report it as they always have. Any other component
+    (an FMU, a compiled subsystem) and an algebraic loop run through ``ops`` only. ``groups``
+    are the Pass's OutputGroups, indexed as ``G{k}`` in the source."""
+    comps = list(engine.components.values())
+    native = {c.name for c in comps if isinstance(c, BlockComponent)}
+    if not native:
+        return None
+    number = {c.name: i for i, c in enumerate(comps)}
+    env: dict = {"isfinite": isfinite, "Fallback": Fallback}
+    groups: list = []
+
+    def ref(g) -> str:  # the name of OutputGroup g in the generated source
+        for k, known in enumerate(groups):
+            if known is g:
+                return f"G{k}"
+        groups.append(g)
+        return f"G{len(groups) - 1}"
+
+    lines = ["def make(comps, groups, ops):",
+             "    pull, step, refresh, evaluate, iterate = ops"]
+    head = []  # bound at every call: the components' buffers and parameters
+    for i, c in enumerate(comps):
+        lines.append(f"    c{i} = comps[{i}]")
+        head.append(f"u{i} = c{i}.u; y{i} = c{i}.y")
+        if c.name in native:
+            head.append(f"q{i} = c{i}.block.parameter_args")
+    body = []
+    refreshed = set()  # native blocks whose refreshed inputs are kept in m{i}
+
+    def evaluation(i, comp, g, n, time, x, indent):
+        """Lines computing group g of comp into y{i}, checked finite."""
+        fn, idx, contiguous = comp.output_group(g.outputs)
+        env[f"g{n}"] = fn
+        out = [f"v = g{n}({time}, {x}, u{i}, q{i})"]
+        if contiguous is not None:
+            out.append(f"y{i}[{contiguous.start}:{contiguous.stop}] = v")
+        else:
+            out.append(f"for k, w in zip({list(idx)!r}, v): y{i}[k] = w")
+        out.append("if not isfinite(sum(v)): raise Fallback")
+        return [indent + line for line in out]
+
+    n = 0
+    for comp, refresh in p.steps:
+        i = number[comp.name]
+        body.append(f"# step of {comp.name}")
+        if comp.name not in native:
+            body.append(f"pull(c{i}); step(c{i}, t, h)")
+            body += [f"refresh(t_end, {ref(g)})" for g in refresh]
+            continue
+        stateful = bool(comp.block.n_states)
+        if not stateful and not refresh:  # nothing to step, nothing read before the pass
+            body += pull_lines(engine, comp, number)
+            continue
+        if stateful:
+            body.append(f"x = c{i}.x")
+        body.append("try:")
+        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        if stateful:
+            env[f"s{i}"] = comp.step_function
+            k = comp.substeps
+            if k == 1:  # the reference's t + 0 * dt with dt = h / 1
+                body.append(f"    z = s{i}(t + 0.0, x, u{i}, q{i}, h)")
+            else:
+                body += [f"    dt = h / {k}", "    z = x",
+                         f"    for k in range({k}): z = s{i}(t + k * dt, z, u{i}, q{i}, dt)"]
+            body += ["    if not isfinite(sum(z)): raise Fallback", f"    c{i}.x = z"]
+        for g in refresh:
+            body += evaluation(i, comp, g, n, "t_end", "z" if stateful else f"c{i}.x", "    ")
+            n += 1
+        if refresh:
+            refreshed.add(comp.name)
+            body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
+        body.append("except Exception:  # the reference operations run it again and report it")
+        body.append(f"    c{i}.x = x; c{i}.forget()" if stateful else f"    c{i}.forget()")
+        if refresh:
+            body.append(f"    m{i} = None")
+        body.append(f"    pull(c{i}); step(c{i}, t, h)")
+        body += [f"    refresh(t_end, {ref(g)})" for g in refresh]
+
+    body.append("# the output pass at t_end")
+    for segment in p.segments:
+        if isinstance(segment, list):
+            body.append(f"iterate(t_end, [{', '.join(ref(g) for g in segment)}])")
+            continue
+        comp = segment.component
+        i = number[comp.name]
+        if comp.name not in native:
+            body.append(f"evaluate(t_end, {ref(segment)})")
+            continue
+        body.append("try:")
+        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
+            # its step's refresh computed it at the same (t, x, p): unchanged if u is (the
+            # reference's memo, BlockComponent.evaluate)
+            body.append(f"    if m{i} is None or u{i} != m{i}:")
+            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "        ")
+        else:
+            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "    ")
+        n += 1
+        body.append("except Exception:  # the reference evaluates it again and reports it")
+        body.append(f"    c{i}.forget()")
+        body.append(f"    evaluate(t_end, {ref(segment)})")
+
+    lines += [f"    G{k} = groups[{k}]" for k in range(len(groups))]
+    lines.append("    def macro(t, h, t_end):")
+    lines += ["        " + line for line in head + body]
+    lines.append("    return macro")
+    env["groups"] = groups
+    return "\n".join(lines) + "\n", env
+
+
+def fused_macro_step(engine, p, ops):
+    """``macro(t, h, t_end)``: the Gauss-Seidel macro step and the output pass of the bound
+    Pass ``p`` (:func:`macro_step_source`); ``ops``: the engine's reference operations
+    ``(pull(comp), step(comp, t, h), refresh(t, group), evaluate(t, group), iterate(t,
+    groups))`` (a refresh evaluates a group, an evaluation pulls its inputs first). None if
+    no component is native."""
+    found = macro_step_source(engine, p)
+    if found is None:
+        return None
+    source, env = found
+    groups = env.pop("groups")
+    exec(compile(source, f"<macro step of {engine.system.name}>", "exec"), env)
+    macro = env["make"](list(engine.components.values()), groups, ops)
+    macro.source = source
+    return macro
+
+
+__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_macro_step",
+           "macro_step_source", "pull_lines", "Fallback"]
