@@ -7,7 +7,8 @@ parameters (``block.parameter_args``). So all peers integrate the same equations
 only in how they wire and integrate them, each the way its documentation recommends:
 
 * python-control: one ``control.nlsys`` per block, ``control.interconnect`` (signals connected
-  by name), ``control.input_output_response`` (scipy ``solve_ivp`` inside);
+  by name), ``control.input_output_response`` (scipy ``solve_ivp`` inside); or one ``nlsys``
+  for the whole loop, its update function the loop's right-hand side (``run_control_fused``);
 * scipy: ``solve_ivp`` on a plain Python right-hand side evaluating the blocks in order;
 * PathSim: ``DynamicalSystem`` blocks (stateful) and ``DynamicalFunction`` blocks (stateless)
   from its block library, ``Connection``s, ``Scope``, fixed-step ``RK4``.
@@ -214,6 +215,89 @@ def run_control(system, record, stop, output_interval, rtol=RTOL, atol=ATOL):
     resp = control.input_output_response(loop, T, 0, X0, solve_ivp_method="RK45",
                                          solve_ivp_kwargs=dict(rtol=rtol, atol=atol))
     return resp.time, np.asarray(resp.outputs).reshape(len(outlist), -1).T, dict(nfev=counter.calls)
+
+
+class LoopRHS(PlainRHS):
+    """:class:`PlainRHS` evaluating, per block, only the outputs that something reads: a
+    connection (in the right-hand side) or, in :meth:`recorded`, the record too (each block's
+    generated output function restricted to them, ``block.output_function``, as for PathSim;
+    the platform's full output function costs about ten times its connected part)."""
+
+    def __init__(self, system, record):
+        super().__init__(system)
+        self.where = signal_index(self.nodes, record)
+        connected = [set() for _ in self.nodes]
+        for nd in self.nodes:
+            for src, s_sl, _ in nd.links:
+                connected[src].update(range(s_sl.start, s_sl.stop))
+        recorded = [set(c) for c in connected]
+        for i, j in self.where:
+            recorded[i].add(j)
+        self._rhs_g = [self._restricted(nd, c) for nd, c in zip(self.nodes, connected)]
+        self._out_g = [self._restricted(nd, r) for nd, r in zip(self.nodes, recorded)]
+
+    @staticmethod
+    def _restricted(nd, indices):
+        idx = sorted(indices)
+        g = nd.comp.block.output_function(idx) if idx else None
+        return g, idx
+
+    def _outputs(self, t, X, functions):
+        X = np.asarray(X, dtype=float).tolist()  # Python floats: the generated code's speed
+        t = float(t)
+        ys, us = [], []
+        for k, (nd, (g, idx), a, b) in enumerate(zip(self.nodes, functions, self.offsets,
+                                                     self.offsets[1:])):
+            u = [0.0] * nd.nu  # inputs from later blocks do not reach the outputs read
+            for src, s_sl, d_sl in nd.links:
+                if src < k:
+                    u[d_sl] = ys[src][s_sl]
+            us.append(u)
+            y = [0.0] * nd.ny
+            if g is not None:
+                for i, v in zip(idx, g(t, X[a:b], u, nd.p)):
+                    y[i] = v
+            ys.append(y)
+        for k, nd in enumerate(self.nodes):  # complete inputs for the derivatives
+            for src, s_sl, d_sl in nd.links:
+                if src >= k:
+                    us[k][d_sl] = ys[src][s_sl]
+        return ys, us
+
+    def outputs(self, t, X):
+        return self._outputs(t, X, self._rhs_g)
+
+    def __call__(self, t, X):
+        ys, us = self._outputs(t, X, self._rhs_g)
+        X = np.asarray(X, dtype=float).tolist()
+        dX = []
+        for nd, u, a, b in zip(self.nodes, us, self.offsets, self.offsets[1:]):
+            if nd.nx:
+                dX.extend(nd.f(t, X[a:b], u, nd.p))
+        return dX
+
+    def recorded(self, t, X) -> list:
+        """The recorded scalar outputs at (t, X)."""
+        ys, _ = self._outputs(t, X, self._out_g)
+        return [ys[i][j] for i, j in self.where]
+
+
+def run_control_fused(system, record, stop, output_interval, rtol=RTOL, atol=ATOL):
+    """python-control with ONE ``control.nlsys`` for the whole loop: its update function is
+    the loop's right-hand side (:class:`LoopRHS`: every block's generated functions in
+    evaluation order, only the connected outputs), its output function the recorded outputs;
+    no interconnect, no signal names."""
+    import control
+    rhs = LoopRHS(system, record)
+    counter = count_first_rhs(rhs.nodes)
+    loop = control.nlsys(lambda t, x, u, params: rhs(t, x),
+                         lambda t, x, u, params: rhs.recorded(t, x), states=len(rhs.x0),
+                         inputs=0, outputs=len(rhs.where), name="loop", dt=0)
+    T = np.linspace(0.0, stop, int(round(stop / output_interval)) + 1)
+    resp = control.input_output_response(loop, T, 0, rhs.x0, solve_ivp_method="RK45",
+                                         solve_ivp_kwargs=dict(rtol=rtol, atol=atol))
+    data = np.asarray(resp.outputs).reshape(len(rhs.where), -1).T
+    return resp.time, data, dict(nfev=counter.calls)
 
 
 # -- PathSim ------------------------------------------------------------------------------------

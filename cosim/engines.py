@@ -229,7 +229,7 @@ class PythonEngine(Engine):
     # -- recording -------------------------------------------------------------------------------
     def _recorder(self, record, capacity, stream_to=None) -> tuple[Recorder, set]:
         """The recorder of ``record`` and the outputs it reads, {(component, port)}."""
-        names, getters, outputs = [], [], set()
+        names, parts, outputs = [], [], set()
         probes: dict = {}  # of the components something other than an output is recorded of
 
         def probes_of(comp):
@@ -239,12 +239,17 @@ class PythonEngine(Engine):
 
         for cname, name, port, where in recorded_variables(self.system, record, probes_of):
             names.append(name)
-            if port is not None:
-                getters.append(lambda y=self.components[cname].y, i=where: y[i])
-                outputs.add((cname, port))
+            if port is None:
+                parts.append(probes[cname][where])
+                continue
+            outputs.add((cname, port))
+            y = self.components[cname].y
+            last = parts[-1] if parts else None
+            if last.__class__ is tuple and last[0] is y and last[2] == where:
+                parts[-1] = (y, last[1], where + 1)  # the next element: one slice per sample
             else:
-                getters.append(probes[cname][where])
-        return Recorder(names, getters, capacity, stream_to), outputs
+                parts.append((y, where, where + 1))
+        return Recorder(names, parts, capacity, stream_to), outputs
 
     # -- the run ---------------------------------------------------------------------------------
     def setup(self, t0: float) -> None:

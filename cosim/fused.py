@@ -226,12 +226,12 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         for g in refresh:
             body += evaluation(i, comp, g, n, "t_end", "z" if stateful else f"c{i}.x", "    ")
             n += 1
-        if refresh:
+        if refresh and engine.incoming(comp.name):
             refreshed.add(comp.name)
             body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
         body.append("except Exception:  # the reference operations run it again and report it")
         body.append(f"    c{i}.x = x; c{i}.forget()" if stateful else f"    c{i}.forget()")
-        if refresh:
+        if comp.name in refreshed:
             body.append(f"    m{i} = None")
         body.append(f"    pull(c{i}); step(c{i}, t, h)")
         body += [f"    refresh(t_end, {ref(g)})" for g in refresh]
@@ -246,11 +246,15 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         if comp.name not in native:
             body.append(f"evaluate(t_end, {ref(segment)})")
             continue
+        # a group refreshed after its block's step was computed at the same (t_end, x, p):
+        # it is unchanged if u is (the reference's memo, BlockComponent.evaluate); u is, if
+        # no connection drives it (fixed inputs change at setup only)
+        again = any(g is segment for _, r in p.steps for g in r)
+        if again and not engine.incoming(comp.name):
+            continue
         body.append("try:")
         body += ["    " + line for line in pull_lines(engine, comp, number)]
-        if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
-            # its step's refresh computed it at the same (t, x, p): unchanged if u is (the
-            # reference's memo, BlockComponent.evaluate)
+        if again:
             body.append(f"    if m{i} is None or u{i} != m{i}:")
             body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "        ")
         else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import struct
 from pathlib import Path
 from typing import Optional
 
@@ -74,11 +75,18 @@ class Recorder:
 
     The structured result (all float64 fields) is allocated once and filled through a 2-D
     float view, so a long run's peak memory is the result itself, not a buffer plus a copy.
+    ``parts`` give the values of a row in order: a callable gives one value, a triple
+    ``(values, start, stop)`` the slice ``values[start:stop]`` of a list read at every sample
+    (a component's ``y``); a row is one generated call packing the slices and the callables'
+    values into the result, whatever the number of columns.
     """
 
-    def __init__(self, names: list[str], getters: list, capacity: int, stream_to=None):
+    def __init__(self, names: list[str], parts: list, capacity: int, stream_to=None):
         self.names = names
-        self._getters = getters
+        width = sum(1 if callable(part) else part[2] - part[1] for part in parts)
+        if width != len(names):
+            raise ValueError(f"recorder: {len(names)} names for {width} recorded values")
+        self._write = _row_writer(parts)
         self._dtype = np.dtype([("time", np.float64)] + [(n, np.float64) for n in names])
         self._width = len(names) + 1
         #: with ``stream_to``, the rows go to a :class:`ResultWriter` a chunk at a time
@@ -105,10 +113,7 @@ class Recorder:
                 old = self._result
                 self._allocate(2 * len(old))
                 self._result[: len(old)] = old
-        flat, k = self._flat, n * self._width
-        flat[k] = t
-        for j, get in enumerate(self._getters, start=k + 1):
-            flat[j] = get()
+        self._write(self._flat, 8 * n * self._width, t)
         self._n = n + 1
 
     def result(self):
@@ -122,6 +127,20 @@ class Recorder:
         if self._n == len(self._result):
             return self._result
         return self._result[: self._n].copy()
+
+
+def _row_writer(parts: list):
+    """``write(buffer, offset, t)``: t and the values of ``parts`` (see :class:`Recorder`) as
+    float64 at byte ``offset`` of ``buffer``, in one ``struct`` call."""
+    env = {"pack": struct.Struct(f"={1 + sum(1 if callable(p) else p[2] - p[1] for p in parts)}d")
+           .pack_into}
+    values = []
+    for k, part in enumerate(parts):
+        env[f"p{k}"] = part if callable(part) else part[0]
+        values.append(f"p{k}()" if callable(part) else f"*p{k}[{part[1]}:{part[2]}]")
+    source = f"def write(buffer, offset, t):\n    pack(buffer, offset, t, {', '.join(values)})\n"
+    exec(compile(source, "<recorder row>", "exec"), env)
+    return env["write"]
 
 
 def write_csv(result: np.ndarray, path) -> Path:

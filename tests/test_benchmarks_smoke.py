@@ -65,3 +65,31 @@ def test_precision_switching_instants_are_the_brush_contact_changes():
     for a, b in zip(instants, instants[1:]):
         cases = {brush.outputs_of(t, [], u)[i_case] for t in np.linspace(a + 1e-6, b - 1e-6, 50)}
         assert len(cases) == 1
+
+
+def test_cosim_step_benchmark_runs_and_its_paths_agree(capsys):
+    from benchmarks import cosim_step
+    report = cosim_step.main(["--stop", "0.05", "--repeat", "1", "--skip-slow"])
+    assert report["bit_identical"] is True
+    assert "generated / reference path" in capsys.readouterr().out
+
+
+def test_the_fused_nlsys_peer_evaluates_the_per_block_right_hand_side():
+    """LoopRHS (one update function, connected outputs only) gives PlainRHS's derivatives and
+    the recorded outputs at states along a run of the loop."""
+    import numpy as np
+
+    from benchmarks.loop import RECORD
+    from benchmarks.peers import LoopRHS, PlainRHS
+    from cosim.duct.scenarios import duct_cleaning
+    system = duct_cleaning("reproduction")
+    lean, plain = LoopRHS(system, RECORD), PlainRHS(system)
+    states = [f"{nd.name}.{s}" for nd in lean.nodes for s in nd.comp.state_names]
+    run = system.simulate(0.0, 3.0, 1e-3, 0.5, states)  # in the right-hand side's order
+    assert len(run) == 7 and len(states) == len(lean.x0)
+    for row in run:
+        t, X = float(row["time"]), np.array([row[n] for n in states])
+        np.testing.assert_allclose(lean(t, X), plain(t, X), rtol=1e-12, atol=1e-12)
+        ys, _ = plain.outputs(t, X)
+        assert lean.recorded(t, X) == pytest.approx([ys[i][j] for i, j in lean.where],
+                                                     rel=1e-12, abs=1e-12)

@@ -193,3 +193,18 @@ def test_native_blocks_and_an_fmu_bit_identical(test_fmus):
     source = fast_engine.macro_step(fast_engine.everything).source
     assert "\n        pull(c1); step(c1, t, h)\n" in source  # the FMU: reference operations
     assert "\n            u0[1] = 0.9 * y1[0]" in source  # the PI inline, in a try
+
+
+def test_recorded_slices_and_probes_land_in_their_columns():
+    s = System("pi_loop")
+    s.add(PI("pi", unit_in="m", unit_out="N", kp=8.0, ki=5.0))
+    s.add(MassSpringDamper("msd"))
+    s.set_input("pi.u_s", 0.5)
+    s.connect("msd.x", "pi.u_m")
+    s.connect("pi.y", "msd.F")
+    # outputs x, v of msd are consecutive (one slice), the states between and after them
+    r = s.simulate(0.0, 1.0, 0.01, record=["msd.x", "msd.vel", "msd.v", "pi.y", "msd.pos"])
+    assert r.dtype.names == ("time", "msd.x", "msd.vel", "msd.v", "pi.y", "msd.pos")
+    assert np.ptp(r["msd.x"]) > 0.01 and np.ptp(r["msd.v"]) > 0.01
+    assert np.array_equal(r["msd.x"], r["msd.pos"]) and np.array_equal(r["msd.v"], r["msd.vel"])
+    assert np.array_equal(r["time"], np.arange(101) / 100)

@@ -1,0 +1,123 @@
+"""Case 9: the co-simulation engine's generated Gauss-Seidel macro step (cosim.fused) against
+its per-block reference path and python-control with ONE fused nlsys for the whole loop.
+
+The duct loop (``duct_cleaning('reproduction')``), 60 s at 1 ms, output every 1 ms, case 1's
+record (7 signals); each entry warmed up once (0.5 s) in this process, then best of
+``--repeat`` runs, the entries interleaved (a load change hits all alike). Results of the two
+cosim paths compared bit for bit; every entry's largest position error against the compiled
+engine (RK4 at 1 ms over the monolithic equations; 2.4e-6 m from the true solution, case 1),
+or the monolithic Python engine without a C compiler. A second cosim pair records every
+output (62 columns) to show the recorder's one-slice-per-sample rows.
+
+    python -m benchmarks.cosim_step [--stop 60] [--repeat 3] [--skip-slow]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from cosim.duct.scenarios import duct_cleaning
+from cosim.engines import CosimEngine
+
+from . import peers
+from .common import fmt_time, machine, table
+
+RECORD = ["platform.position", "platform.heading", "platform.v_body", "motor.tau"]
+STEP = 1e-3
+#: python-control's default solve_ivp tolerances, and case 1's (RTOL, ATOL of the peers)
+TOLERANCES = {"default (rtol 1e-3)": (1e-3, 1e-6), "rtol 1e-10": (peers.RTOL, peers.ATOL)}
+
+
+def _load() -> str:
+    try:
+        return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:  # pragma: no cover
+        return "n/a"
+
+
+def _positions(result) -> np.ndarray:
+    return np.column_stack([result["platform.position[1]"], result["platform.position[2]"]])
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.cosim_step")
+    ap.add_argument("--stop", type=float, default=60.0, help="simulated time [s]")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--skip-slow", action="store_true",
+                    help="leave out python-control at rtol 1e-10 (about 10x the others)")
+    args = ap.parse_args(argv)
+    stop, repeat = args.stop, max(1, args.repeat)
+    print(f"machine: {machine()}")
+    print(f"load average at start: {_load()}")
+    system = duct_cleaning("reproduction")
+
+    def cosim(fused, record=RECORD):
+        engine = CosimEngine(system, fused=fused)
+        engine.run(0.0, 0.5, STEP, STEP, record)  # warm-up: the pass bound, the step generated
+        return lambda: engine.run(0.0, stop, STEP, STEP, record)
+
+    def control(rtol, atol):
+        peers.run_control_fused(duct_cleaning("reproduction"), RECORD, 0.5, STEP, rtol, atol)
+        return lambda: peers.run_control_fused(duct_cleaning("reproduction"), RECORD, stop,
+                                               STEP, rtol, atol)
+
+    entries = {"cosim, per-block reference path (fused=False: the engine before)": cosim(False),
+               "cosim, generated macro step (default)": cosim(True),
+               "cosim, every output recorded, reference path": cosim(False, None),
+               "cosim, every output recorded, generated step": cosim(True, None)}
+    for label, (rtol, atol) in TOLERANCES.items():
+        if args.skip_slow and rtol < 1e-3:
+            continue
+        entries[f"python-control, one fused nlsys, RK45 {label}"] = control(rtol, atol)
+    best = {name: float("inf") for name in entries}
+    results = {}
+    for _ in range(repeat):
+        for name, fn in entries.items():
+            if name.startswith("python-control") and "1e-10" in name and name in results:
+                continue  # the slow one: once
+            t0 = time.perf_counter()
+            results[name] = fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+
+    try:
+        truth = system.simulate(0.0, stop, STEP, STEP, RECORD, engine="compiled")
+        truth_name = "compiled engine"
+    except Exception:  # pragma: no cover - no C compiler: the monolithic Python engine
+        truth = system.simulate(0.0, stop, STEP, STEP, RECORD, engine="monolithic")
+        truth_name = "monolithic engine"
+    names = list(entries)
+    ref, fast, ref_all, fast_all = (results[n] for n in names[:4])
+    identical = all(np.array_equal(ref[n], fast[n]) for n in ref.dtype.names) and \
+        all(np.array_equal(ref_all[n], fast_all[n]) for n in ref_all.dtype.names)
+    rows, report = [], {"stop_s": stop, "repeat": repeat, "bit_identical": identical}
+    for name in names:
+        r = results[name]
+        if name.startswith("python-control"):
+            data = r[1][:, :2]
+        else:
+            data = _positions(r)
+        error = float(np.max(np.abs(data - _positions(truth))))
+        ratio = best[names[0]] / best[name] if "every output" not in name else \
+            best[names[2]] / best[name]
+        rows.append([name, fmt_time(best[name]), f"{ratio:.2f}", f"{error:.1e}"])
+        report[name] = {"seconds": round(best[name], 3), "position_error_m": error}
+    print(f"duct loop, {stop:g} s at {STEP * 1e3:g} ms, output every step, record {RECORD}; "
+          f"best of {repeat} (python-control at rtol 1e-10: one run); position error against "
+          f"the {truth_name}")
+    print(table(rows, ["entry", "wall time", "x reference path", "max position error [m]"]))
+    gen, pc = best[names[1]], best[next(n for n in names if "default" in n)]
+    print(f"generated / reference path: {best[names[0]] / gen:.2f}x faster; every output "
+          f"recorded: {best[names[2]] / best[names[3]]:.2f}x; bit-identical: {identical}")
+    print(f"generated step against python-control (one fused nlsys, default tolerance): "
+          f"{pc / gen:.2f}x")
+    print(f"load average at end: {_load()}")
+    report["speed-up"] = round(best[names[0]] / gen, 2)
+    report["vs python-control fused nlsys"] = round(pc / gen, 2)
+    return report
+
+
+if __name__ == "__main__":
+    main()
