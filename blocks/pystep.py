@@ -4,8 +4,9 @@ The Python engine's hot path. ``rk4_step(f, ...)`` (cosim.component) calls the g
 derivative function four times and builds the stage states as lists; here the derivative code
 is printed inline for each stage from the block's symbolic derivatives (one common-subexpression
 elimination, the same code in every stage), so a step allocates no intermediate lists and calls
-no Python function, and subexpressions of the held inputs and the parameters alone are computed
-once per step, not per stage. The stages are those of :mod:`blocks.rk4` (the one definition of
+no Python function, and what depends on the held inputs and the parameters alone (common
+subexpressions, any whole subexpression, the held terms of a sum and factors of a product) is
+computed once per step, not per stage. The stages are those of :mod:`blocks.rk4` (the one definition of
 RK4's operation order), printed per element; the derivatives' sums and products may be printed
 in another term order than lambdify's, so results agree with ``rk4_step`` to rounding.
 """
@@ -46,14 +47,38 @@ def rk4_source(eq, name: str = "rk4") -> str:
     printer = _Printer(names)
     # Temporaries of inputs and parameters alone are the same in all four stages: computed once.
     moving = {eq.time, *eq.state_symbols}
-    held, body = [], []
+    held, body, moved = [], [], []
     for sym, expr in temps:
-        line = f"    {printer.doprint(sym)} = {printer.doprint(expr)}"
         if expr.free_symbols & moving:
             moving.add(sym)
-            body.append(line)
+            moved.append((sym, expr))
         else:
-            held.append(line)
+            held.append(f"    {printer.doprint(sym)} = {printer.doprint(expr)}")
+    # whole subexpressions of held values inside the moving ones: also computed once per step
+    lifted: dict = {}
+
+    def lift(expr):
+        if not expr.args:
+            return expr
+        if not expr.free_symbols & moving and not expr.is_number and \
+                isinstance(expr, (sp.Expr, sp.logic.boolalg.Boolean)):
+            if expr not in lifted:
+                lifted[expr] = sp.Symbol(f"hw{len(lifted)}")
+                held.append(f"    hw{len(lifted) - 1} = {printer.doprint(expr)}")
+            return lifted[expr]
+        args = [sp.Pow(lift(a.base), a.exp) if expr.is_Mul and a.is_Pow and a.exp.is_negative
+                else lift(a) for a in expr.args]  # a divisor stays one: x / p, not x * (1/p)
+        if expr.is_Add or expr.is_Mul:  # the held terms (factors) of a sum (product): one
+            kept = [a for a in args if a.free_symbols & moving
+                    or (expr.is_Mul and a.is_Pow and a.exp.is_negative)]
+            fixed = [a for a in args if not any(a is k for k in kept)]
+            if len(fixed) > 1 and not all(a.is_number for a in fixed):
+                args = [lift(expr.func(*fixed))] + kept
+        same = len(args) == len(expr.args) and all(a == b for a, b in zip(args, expr.args))
+        return expr if same else expr.func(*args)
+
+    body = [f"    {printer.doprint(sym)} = {printer.doprint(lift(expr))}" for sym, expr in moved]
+    reduced = [lift(expr) for expr in reduced]
     lines = [f"def {name}(t, x, u, p, h):"]
     for count, prefix, source in ((n, "s", "x"), (len(eq.input_symbols), "u", "u"),
                                   (len(eq.parameter_symbols), "p", "p")):

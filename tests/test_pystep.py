@@ -48,3 +48,28 @@ def test_held_subexpressions_are_computed_once_per_step():
     a, b = math.sin(0.3), math.sin(0.3) ** 2  # x' = a x + b, exact solution
     exact = (1.0 + b / a) * math.exp(a * 0.01) - b / a
     assert abs(x1 - exact) < 1e-11
+
+
+def test_held_terms_and_factors_are_computed_once_per_step():
+    import sympy as sp
+
+    class Mixed(Block):
+        """x' = -(a b u) x / c + (u + a + 1): a b u, u + a + 1 held; the divisor c stays one."""
+
+        def declare(self, eq):
+            a = eq.parameter("a", 2.0)
+            b = eq.parameter("b", 3.0)
+            c = eq.parameter("c", 4.0)
+            x = eq.state("x", start=1.0)
+            u = eq.input("u")
+            eq.der(x, -a * b * u * x / c + sp.sqrt(u + a + 1))
+
+    source = rk4_source(Mixed("m").equations)
+    stages = source.split("h2 = h / 2")[1]
+    assert "sqrt(" not in stages and "sqrt(" in source  # computed before the stages
+    assert stages.count("/p2") == 4  # divided by c in each stage, not multiplied by 1/c
+    block = Mixed("m")
+    x1 = block.compiled.rk4(0.0, [1.0], [0.5], block.parameter_args, 0.01)[0]
+    k, q = 2.0 * 3.0 * 0.5 / 4.0, math.sqrt(3.5)  # x' = -k x + q, exact solution
+    exact = q / k + (1.0 - q / k) * math.exp(-k * 0.01)
+    assert abs(x1 - exact) < 1e-11
