@@ -9,13 +9,23 @@ engine (RK4 at 1 ms over the monolithic equations; 2.4e-6 m from the true soluti
 or the monolithic Python engine without a C compiler. A second cosim pair records every
 output (62 columns) to show the recorder's one-slice-per-sample rows.
 
-    python -m benchmarks.cosim_step [--stop 60] [--repeat 3] [--skip-slow]
+``--before REV`` also times the cosim engine of the git revision REV (e.g. ``main``: "the
+engine before"), exported by ``git archive`` into a temporary folder and run in a child
+process per repeat (warm-up and one timed run each), between the in-process entries.
+
+    python -m benchmarks.cosim_step [--stop 60] [--repeat 3] [--skip-slow] [--before main]
 """
 from __future__ import annotations
 
 import argparse
+import io
 import os
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -38,6 +48,48 @@ def _load() -> str:
         return "n/a"
 
 
+#: run in the child process of --before, in the exported tree: warm-up, one timed run
+_CHILD = """
+import sys, time
+import numpy as np
+from cosim.duct.scenarios import duct_cleaning
+stop, step, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+record = sys.argv[4:]
+system = duct_cleaning("reproduction")
+system.simulate(0.0, 0.5, step, step, record, engine="cosim")
+t0 = time.perf_counter()
+r = system.simulate(0.0, stop, step, step, record, engine="cosim")
+seconds = time.perf_counter() - t0
+np.save(out, r)
+print(seconds)
+"""
+
+
+class Checkout:
+    """The tree of git revision ``rev`` (``git archive``) in a temporary folder; ``run()``
+    times its cosim engine on the duct loop in a child process: (seconds, result)."""
+
+    def __init__(self, rev: str, stop: float):
+        root = Path(__file__).resolve().parent.parent
+        self._tmp = tempfile.TemporaryDirectory(prefix="sk_before_")
+        self.folder, self.stop = Path(self._tmp.name), stop
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True,
+                                 check=True).stdout
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(self.folder, filter="data")
+
+    def __call__(self):
+        out = self.folder / "result.npy"
+        env = dict(os.environ, PYTHONPATH=str(self.folder))
+        proc = subprocess.run([sys.executable, "-B", "-c", _CHILD, repr(self.stop), repr(STEP),
+                               str(out), *RECORD], cwd=self.folder, env=env, capture_output=True,
+                              text=True, check=True)
+        return float(proc.stdout.split()[-1]), np.load(out)
+
+    def close(self):
+        self._tmp.cleanup()
+
+
 def _positions(result) -> np.ndarray:
     return np.column_stack([result["platform.position[1]"], result["platform.position[2]"]])
 
@@ -48,6 +100,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     ap.add_argument("--skip-slow", action="store_true",
                     help="leave out python-control at rtol 1e-10 (about 10x the others)")
+    ap.add_argument("--before", metavar="REV", default=None,
+                    help="also time the cosim engine of this git revision (e.g. main)")
     args = ap.parse_args(argv)
     stop, repeat = args.stop, max(1, args.repeat)
     print(f"machine: {machine()}")
@@ -72,15 +126,23 @@ def main(argv=None) -> dict:
         if args.skip_slow and rtol < 1e-3:
             continue
         entries[f"python-control, one fused nlsys, RK45 {label}"] = control(rtol, atol)
+    before = Checkout(args.before, stop) if args.before else None
     best = {name: float("inf") for name in entries}
     results = {}
-    for _ in range(repeat):
-        for name, fn in entries.items():
-            if name.startswith("python-control") and "1e-10" in name and name in results:
-                continue  # the slow one: once
-            t0 = time.perf_counter()
-            results[name] = fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+    try:
+        for _ in range(repeat):
+            for name, fn in entries.items():
+                if name.startswith("python-control") and "1e-10" in name and name in results:
+                    continue  # the slow one: once
+                t0 = time.perf_counter()
+                results[name] = fn()
+                best[name] = min(best[name], time.perf_counter() - t0)
+            if before is not None:
+                seconds, results["before"] = before()
+                best["before"] = min(best.get("before", float("inf")), seconds)
+    finally:
+        if before is not None:
+            before.close()
 
     try:
         truth = system.simulate(0.0, stop, STEP, STEP, RECORD, engine="compiled")
@@ -108,11 +170,20 @@ def main(argv=None) -> dict:
           f"best of {repeat} (python-control at rtol 1e-10: one run); position error against "
           f"the {truth_name}")
     print(table(rows, ["entry", "wall time", "x reference path", "max position error [m]"]))
-    gen, pc = best[names[1]], best[next(n for n in names if "default" in n)]
+    gen = best[names[1]]
+    pc = best[next(n for n in names if n.startswith("python-control") and "default" in n)]
     print(f"generated / reference path: {best[names[0]] / gen:.2f}x faster; every output "
           f"recorded: {best[names[2]] / best[names[3]]:.2f}x; bit-identical: {identical}")
     print(f"generated step against python-control (one fused nlsys, default tolerance): "
           f"{pc / gen:.2f}x")
+    if before is not None:
+        moved = float(np.max(np.abs(_positions(results["before"]) - _positions(fast))))
+        print(f"cosim engine of {args.before} (child process, warm): "
+              f"{fmt_time(best['before'])}; generated step {best['before'] / gen:.2f}x faster; "
+              f"largest position difference to it {moved:.1e} m")
+        report[f"cosim engine of {args.before}"] = {"seconds": round(best["before"], 3),
+                                                   "position_difference_m": moved}
+        report["speed-up vs before"] = round(best["before"] / gen, 2)
     print(f"load average at end: {_load()}")
     report["speed-up"] = round(best[names[0]] / gen, 2)
     report["vs python-control fused nlsys"] = round(pc / gen, 2)
