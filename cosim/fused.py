@@ -8,6 +8,11 @@ the same values, without the per-call bookkeeping (the memo of evaluated outputs
 copies, per-group dispatch), so its results are bit-identical (tests/test_fused.py). Anything
 unusual in a stage (a non-finite output, an arithmetic exception, an error in a block) makes
 the stage run again on the reference path, which reports it as it always has.
+
+The co-simulation engine's macro step likewise (:func:`fused_macro_step`): one generated
+function per pass performs :meth:`cosim.engines.CosimEngine.advance` (Gauss-Seidel) and the
+output pass after it, native blocks inline, everything else through the engine's per-block
+operations; bit-identical to them (tests/test_macro_step.py).
 """
 from __future__ import annotations
 
@@ -161,7 +166,8 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     (an FMU, a compiled subsystem) and an algebraic loop run through ``ops`` only. ``groups``
     are the Pass's OutputGroups, indexed as ``G{k}`` in the source."""
     comps = list(engine.components.values())
-    native = {c.name for c in comps if isinstance(c, BlockComponent)}
+    # exactly BlockComponent: a subclass may step or evaluate otherwise (the operations run it)
+    native = {c.name for c in comps if type(c) is BlockComponent}
     if not native:
         return None
     number = {c.name: i for i, c in enumerate(comps)}
@@ -184,7 +190,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         if c.name in native:
             head.append(f"q{i} = c{i}.block.parameter_args")
     body = []
-    refreshed = set()  # native blocks whose refreshed inputs are kept in m{i}
+    unchanged, refreshed = _unchanged_groups(engine, p, native)
 
     def evaluation(i, comp, g, n, time, x, indent):
         """Lines computing group g of comp into y{i}, checked finite."""
@@ -226,8 +232,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         for g in refresh:
             body += evaluation(i, comp, g, n, "t_end", "z" if stateful else f"c{i}.x", "    ")
             n += 1
-        if refresh and engine.incoming(comp.name):
-            refreshed.add(comp.name)
+        if comp.name in refreshed:
             body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
         body.append("except Exception:  # the reference operations run it again and report it")
         body.append(f"    c{i}.x = x; c{i}.forget()" if stateful else f"    c{i}.forget()")
@@ -246,15 +251,11 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         if comp.name not in native:
             body.append(f"evaluate(t_end, {ref(segment)})")
             continue
-        # a group refreshed after its block's step was computed at the same (t_end, x, p):
-        # it is unchanged if u is (the reference's memo, BlockComponent.evaluate); u is, if
-        # no connection drives it (fixed inputs change at setup only)
-        again = any(g is segment for _, r in p.steps for g in r)
-        if again and not engine.incoming(comp.name):
+        if id(segment) in unchanged:
             continue
         body.append("try:")
         body += ["    " + line for line in pull_lines(engine, comp, number)]
-        if again:
+        if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
             body.append(f"    if m{i} is None or u{i} != m{i}:")
             body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "        ")
         else:
@@ -270,6 +271,46 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     lines.append("    return macro")
     env["groups"] = groups
     return "\n".join(lines) + "\n", env
+
+
+def _unchanged_groups(engine, p, native) -> tuple[set, set]:
+    """(ids of the output pass's groups that need no code, names of the native blocks whose
+    refreshed groups are checked at run time) of the macro step of the Pass ``p``.
+
+    A group a native block's step refreshed was computed at the same (t_end, x, p) as the
+    output pass's: its values are unchanged if the block's inputs are (the reference's memo,
+    ``BlockComponent.evaluate``). They are if no element its connections read is written
+    between its step's pull and its pull in the output pass: by the refreshes of blocks
+    stepped after it, by anything else stepped after it (an FMU's step may write its outputs)
+    or by a group of the output pass before it that has code. Otherwise its inputs are
+    compared with those of the refresh when the step runs."""
+    steps = list(p.steps)
+    after: dict = {}  # component name -> elements (component, index) written after its pull
+    written: set = set()
+    for comp, refresh in reversed(steps):
+        own = {(comp.name, e) for g in refresh for e in g.indices}
+        after[comp.name] = written | own  # its own refresh too: it may read its outputs
+        if comp.name not in native:
+            written.update((comp.name, e) for e in range(len(comp.y)))
+        written.update(own)
+    refreshed_groups = {id(g) for _, r in steps for g in r}
+    unchanged, dynamic, in_pass = set(), set(), set()
+    for segment in p.segments:
+        members = segment if isinstance(segment, list) else [segment]
+        if not isinstance(segment, list) and segment.component.name in native and \
+                id(segment) in refreshed_groups:
+            comp = segment.component
+            read = {(src.name, e) for src, s, _, _ in engine.incoming(comp.name)
+                    for e in ((s,) if isinstance(s, int) else range(s.start, s.stop))}
+            if not read & (after[comp.name] | in_pass):
+                unchanged.add(id(segment))
+                continue
+            dynamic.add(comp.name)
+        for g in members:
+            c = g.component
+            in_pass.update((c.name, e) for e in (g.indices if c.name in native
+                                                 else range(len(c.y))))
+    return unchanged, dynamic
 
 
 def fused_macro_step(engine, p, ops):

@@ -208,3 +208,50 @@ def test_recorded_slices_and_probes_land_in_their_columns():
     assert np.ptp(r["msd.x"]) > 0.01 and np.ptp(r["msd.v"]) > 0.01
     assert np.array_equal(r["msd.x"], r["msd.pos"]) and np.array_equal(r["msd.v"], r["msd.vel"])
     assert np.array_equal(r["time"], np.arange(101) / 100)
+
+
+def test_a_block_reading_its_own_refreshed_output_bit_identical():
+    """x' = u + 1 with u = -x through its own output (a connection back into itself), held
+    over each step: x_n = 1 - (1 - h)^n exactly; i's refresh at t + h feeds j and, in the
+    output pass, its own input."""
+    class Lag(Block):
+        def declare(self, eq):
+            x = eq.state("x", start=0.0)
+            u = eq.input("u")
+            eq.der(x, u + 1.0)
+            eq.output("y", x)
+            eq.output("uy", u + x)  # reads its input: computed again when u changes
+
+    s = System("self")
+    s.add(Lag("i"))
+    s.add(Integrator("j"))
+    s.connect("i.y", "i.u", gain=-1.0)
+    s.connect("i.uy", "j.u")
+    fast, reference = both(s, 0.0, 2.0, 0.1, record=["i.y", "i.uy", "j.y"])
+    assert fast["i.y"] == pytest.approx(1.0 - 0.9 ** np.arange(21), rel=1e-12, abs=1e-15)
+    assert fast["i.uy"][-1] == 0.0  # u = -y in the output pass too
+    assert_identical(fast, reference)
+
+
+def test_inputs_pulled_in_the_output_pass_as_on_the_reference_path():
+    """A block whose state-only output feeds itself and a later block: its refresh rewrites
+    what its own input reads, so the output pass pulls it again (the inputs left after the
+    run are the reference path's)."""
+    class Leak(Block):
+        def declare(self, eq):
+            x = eq.state("x", start=1.0)
+            u = eq.input("u")
+            eq.der(x, u)
+            eq.output("y", x)
+
+    def run(fused):
+        s = System("leak")
+        s.add(Leak("i"))
+        s.add(Integrator("j"))
+        s.connect("i.y", "i.u", gain=-0.5)
+        s.connect("i.y", "j.u")
+        return s, CosimEngine(s, fused=fused).run(0.0, 1.0, 0.1, record=["i.y", "j.y"])
+
+    (fast_system, fast), (reference_system, reference) = run(True), run(False)
+    assert_identical(fast, reference)
+    assert fast_system["i"].u == reference_system["i"].u == [-0.5 * fast["i.y"][-1]]
