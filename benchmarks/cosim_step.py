@@ -158,18 +158,19 @@ def main(argv=None) -> dict:
     for name in names:
         r = results[name]
         if name.startswith("python-control"):
-            data = r[1][:, :2]
+            data, evals = r[1][:, :2], f"{r[2]['nfev']:,}"
         else:
-            data = _positions(r)
+            data, evals = _positions(r), f"{4 * (len(r) - 1):,} (RK4)"
         error = float(np.max(np.abs(data - _positions(truth))))
         ratio = best[names[0]] / best[name] if "every output" not in name else \
             best[names[2]] / best[name]
-        rows.append([name, fmt_time(best[name]), f"{ratio:.2f}", f"{error:.1e}"])
+        rows.append([name, fmt_time(best[name]), f"{ratio:.2f}", evals, f"{error:.1e}"])
         report[name] = {"seconds": round(best[name], 3), "position_error_m": error}
     print(f"duct loop, {stop:g} s at {STEP * 1e3:g} ms, output every step, record {RECORD}; "
           f"best of {repeat} (python-control at rtol 1e-10: one run); position error against "
           f"the {truth_name}")
-    print(table(rows, ["entry", "wall time", "x reference path", "max position error [m]"]))
+    print(table(rows, ["entry", "wall time", "x reference path", "RHS evals",
+                       "max position error [m]"]))
     gen = best[names[1]]
     pc = best[next(n for n in names if n.startswith("python-control") and "default" in n)]
     print(f"generated / reference path: {best[names[0]] / gen:.2f}x faster; every output "
