@@ -22,9 +22,10 @@ The plan holds
 * the step order, and per step what it must refresh (:meth:`ExecutionPlan.evaluation`);
 * the substeps of each component.
 
-The Python engines (:mod:`cosim.engines`) interpret it; the C generator (:mod:`fmu.codegen`,
-:mod:`fmu.stage`, :mod:`fmu.nesting`) translates it into the C of the compiled engine and of
-exported FMUs. The time grid is not structure: :class:`cosim.clock.Clock` per run.
+The Python engines (:mod:`cosim.engines`) interpret it, or run it as Python printed from it
+(:mod:`cosim.fused`: the monolithic engine's stages, the co-simulation's macro step); the C
+generator (:mod:`fmu.codegen`, :mod:`fmu.stage`, :mod:`fmu.nesting`) translates it into the C
+of the compiled engine and of exported FMUs. The time grid is not structure: :class:`cosim.clock.Clock` per run.
 """
 from __future__ import annotations
 
