@@ -255,3 +255,29 @@ def test_inputs_pulled_in_the_output_pass_as_on_the_reference_path():
     (fast_system, fast), (reference_system, reference) = run(True), run(False)
     assert_identical(fast, reference)
     assert fast_system["i"].u == reference_system["i"].u == [-0.5 * fast["i.y"][-1]]
+
+
+@pytest.mark.needs_cc
+@pytest.mark.parametrize("fault", ["nan", "error"])
+def test_a_failing_fmu_between_native_blocks_fails_as_on_the_reference_path(test_fmus, fault):
+    """The fault FMU (x' = u, y = 2 u) returns NaN or fmi2Error from its doStep at t = 0.5 s,
+    fed by a native block and feeding one: the same error, time and partial result."""
+    def system():
+        s = System("faulty")
+        s.add(Integrator("a"))
+        s.add(fmu.load(test_fmus[f"fault_{fault}2"], name="f"))
+        s.add(Integrator("b"))
+        s.set_input("a.u", 1.0)
+        s.connect("a.y", "f.u")
+        s.connect("f.x", "b.u")
+        return s
+
+    errors = []
+    for fused in (True, False):
+        engine = CosimEngine(system(), fused=fused)
+        assert (engine.macro_step(engine.everything) is not None) == fused
+        with pytest.raises(SimulationError) as info:
+            engine.run(0.0, 1.0, 0.1, record=["a.y", "f.x", "b.y"])
+        errors.append(info.value)
+    assert "f" in str(errors[0]) and 0.4 <= errors[0].time <= 0.6
+    assert_same_failure(errors)
