@@ -60,6 +60,17 @@ def test_duct_loop_bit_identical_to_the_reference_path():
     assert_identical(fast, reference)
 
 
+@pytest.mark.slow
+def test_duct_loop_bit_identical_over_30_s():
+    """Over the brush's contact changes of 30 s."""
+    system = duct_cleaning("reproduction")
+    fast, reference = both(system, 0.0, 30.0, 1e-3, 1e-3,
+                           ["platform.position", "platform.heading", "motor.tau",
+                            "brush.contact_case"])
+    assert len(np.unique(fast["brush.contact_case"])) > 1  # the contact changes
+    assert_identical(fast, reference)
+
+
 def test_scaled_connections_substeps_and_a_second_run_bit_identical():
     s = System("pi_loop")
     s.add(PI("pi", unit_in="m", unit_out="N", kp=8.0, ki=5.0), substeps=3)
