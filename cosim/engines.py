@@ -253,9 +253,12 @@ class PythonEngine(Engine):
 
     # -- the run ---------------------------------------------------------------------------------
     def setup(self, t0: float) -> None:
-        """Every component at its start at ``t0`` [s], the fixed inputs set."""
+        """Every component at its start at ``t0`` [s], its outputs zero (an algebraic loop's
+        first guess: a run must not start from the outputs a previous run left), the fixed
+        inputs set."""
         for comp in self.components.values():
             comp.setup(t0)
+            comp.y[:] = [0.0] * len(comp.y)  # in place: the recorder and macro step hold y
         for (cname, _), (ref, values) in self.system.fixed_inputs.items():
             self.components[cname].u[ref.slice] = values.tolist()
 

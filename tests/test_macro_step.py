@@ -116,7 +116,7 @@ def test_an_algebraic_loop_is_iterated_by_the_reference_inside_the_macro_step():
             u = eq.input("u")
             eq.output("y", eq.time * u + 1.0)
 
-    def system(first=Half):  # a new one per run: the iteration starts from the y left in it
+    def system(first=Half):
         s = System("loop")
         s.add(first("a"))
         s.add(Half("b"))
@@ -292,3 +292,25 @@ def test_a_failing_fmu_between_native_blocks_fails_as_on_the_reference_path(test
         errors.append(info.value)
     assert "f" in str(errors[0]) and 0.4 <= errors[0].time <= 0.6
     assert_same_failure(errors)
+
+
+def test_a_second_run_of_the_same_system_repeats_the_first_bit_for_bit():
+    """An iterated algebraic loop stops within its tolerance, so where it starts matters: every
+    run starts from zero outputs, not from those the previous run left."""
+    class Half(Block):
+        def declare(self, eq):
+            u = eq.input("u")
+            eq.output("y", 0.5 * u + 1.0)
+
+    s = System("loop")
+    s.add(Half("a"))
+    s.add(Half("b"))
+    s.add(Integrator("i"))
+    s.connect("a.y", "b.u")
+    s.connect("b.y", "a.u")
+    s.connect("a.y", "i.u")
+    for fused in (True, False):
+        engine = CosimEngine(s, algebraic_loops="iterate", fused=fused)
+        first = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
+        second = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
+        assert_identical(first, second)
