@@ -229,7 +229,7 @@ class PythonEngine(Engine):
     # -- recording -------------------------------------------------------------------------------
     def _recorder(self, record, capacity, stream_to=None) -> tuple[Recorder, set]:
         """The recorder of ``record`` and the outputs it reads, {(component, port)}."""
-        names, getters, outputs = [], [], set()
+        names, parts, outputs = [], [], set()
         probes: dict = {}  # of the components something other than an output is recorded of
 
         def probes_of(comp):
@@ -239,18 +239,26 @@ class PythonEngine(Engine):
 
         for cname, name, port, where in recorded_variables(self.system, record, probes_of):
             names.append(name)
-            if port is not None:
-                getters.append(lambda y=self.components[cname].y, i=where: y[i])
-                outputs.add((cname, port))
+            if port is None:
+                parts.append(probes[cname][where])
+                continue
+            outputs.add((cname, port))
+            y = self.components[cname].y
+            last = parts[-1] if parts else None
+            if last.__class__ is tuple and last[0] is y and last[2] == where:
+                parts[-1] = (y, last[1], where + 1)  # the next element: one slice per sample
             else:
-                getters.append(probes[cname][where])
-        return Recorder(names, getters, capacity, stream_to), outputs
+                parts.append((y, where, where + 1))
+        return Recorder(names, parts, capacity, stream_to), outputs
 
     # -- the run ---------------------------------------------------------------------------------
     def setup(self, t0: float) -> None:
-        """Every component at its start at ``t0`` [s], the fixed inputs set."""
+        """Every component at its start at ``t0`` [s], its outputs zero (an algebraic loop's
+        first guess: a run must not start from the outputs a previous run left), the fixed
+        inputs set."""
         for comp in self.components.values():
             comp.setup(t0)
+            comp.y[:] = [0.0] * len(comp.y)  # in place: the recorder and macro step hold y
         for (cname, _), (ref, values) in self.system.fixed_inputs.items():
             self.components[cname].u[ref.slice] = values.tolist()
 
@@ -258,6 +266,16 @@ class PythonEngine(Engine):
         """Advance every component from ``t`` by ``h`` [s] to ``t_end`` (the exact tick time,
         which ``t + h`` may miss by a rounding), with the run's Pass ``p``."""
         raise NotImplementedError
+
+    def stepper(self, p: Pass) -> Callable:
+        """``step(t, h, t_end)`` of a run with the Pass ``p``: one macro step (:meth:`advance`),
+        then the outputs at ``t_end`` [s] that ``p`` reads."""
+        advance, evaluate, segments = self.advance, self.evaluate_outputs, p.segments
+
+        def step(t, h, t_end):
+            advance(t, h, t_end, p)
+            evaluate(t_end, segments)
+        return step
 
     def run(self, start, stop, step, output_interval=None, record=None, progress=None,
             stream_to=None):
@@ -272,10 +290,10 @@ class PythonEngine(Engine):
                 self.setup(t)
                 self.evaluate_outputs(t, segments)
                 recorder.record(t)
+                macro = self.stepper(p)
                 for tick, h_ticks in clock.macro_steps():
                     t, t_next = clock.time(tick), clock.time(tick + h_ticks)
-                    self.advance(t, h_ticks / clock.D, t_next, p)
-                    self.evaluate_outputs(t_next, segments)
+                    macro(t, h_ticks / clock.D, t_next)
                     if clock.is_output_tick(tick + h_ticks):
                         recorder.record(t_next)
                         if progress is not None:
@@ -299,9 +317,40 @@ class PythonEngine(Engine):
 
 
 class CosimEngine(PythonEngine):
-    """Held-input co-simulation, Gauss-Seidel or Jacobi (the plan's steps and refreshes)."""
+    """Held-input co-simulation, Gauss-Seidel or Jacobi (the plan's steps and refreshes).
+
+    ``fused`` (default True): a Gauss-Seidel run's macro step and output pass are one
+    generated Python function of the plan's pass (:func:`cosim.fused.fused_macro_step`),
+    native blocks printed inline, any other component (an FMU) through the per-block
+    operations; bit-identical to the per-block reference path (:meth:`advance` then
+    :meth:`evaluate_outputs`, ``fused=False``), which stays the readable definition and the
+    fallback of a part that fails. A Jacobi run takes the reference path."""
 
     name = "cosim"
+
+    def __init__(self, system, fused=True, **kwargs):
+        super().__init__(system, **kwargs)
+        self.fused = bool(fused)
+        self._macros: dict = {}  # id of a Pass -> its generated macro step (None: reference)
+
+    def macro_step(self, p: Pass) -> Optional[Callable]:
+        """The generated ``macro(t, h, t_end)`` of the run's Pass ``p`` (built once per Pass),
+        or None where the reference path runs (``fused=False``, Jacobi, no native block)."""
+        if not self.fused or self.order != "gauss-seidel":
+            return None
+        key = id(p)
+        if key not in self._macros:
+            from .fused import fused_macro_step
+            ops = (self.pull_inputs, self._step,
+                   lambda t, g: self._evaluate(t, g.component, g.outputs, g.indices, g.slice),
+                   lambda t, g: self._evaluate_group(t, g.component, g.outputs, g.indices,
+                                                     g.slice),
+                   self._iterate_loop)
+            self._macros[key] = fused_macro_step(self, p, ops)
+        return self._macros[key]
+
+    def stepper(self, p: Pass) -> Callable:
+        return self.macro_step(p) or PythonEngine.stepper(self, p)
 
     def advance(self, t, h, t_end, p):
         if self.order == "jacobi":
