@@ -273,7 +273,8 @@ class System:
     # -- running -------------------------------------------------------------------------------
     def simulate(self, start_time=0.0, stop_time=1.0, step=1e-3, output_interval=None,
                  record=None, engine="cosim", order="gauss-seidel", algebraic_loops="error",
-                 loop_tolerance=1e-10, loop_max_iterations=100, stream_to=None, progress=None):
+                 loop_tolerance=1e-10, loop_max_iterations=100, stream_to=None, progress=None,
+                 events=None):
         """Run the system; returns a structured array (fields 'time', then 'component.port').
 
         engine: 'cosim' (each component steps on its own, inputs held over the macro step),
@@ -287,11 +288,18 @@ class System:
         message says so. A path that cannot be written is a ValueError before the run.
         ``progress``: None or a callable ``progress(t)`` told the simulated time t [s] as the
         run advances (e.g. a :class:`cosim.progress.RunProgress`).
+        ``events``: None, or ``'land'`` (engine='compiled' only): the steps are split at the
+        blocks' declared time events, so that RK4 keeps its order across the switches
+        (:class:`fmu.compiled.CompiledEngine`).
         """
         options = {} if stream_to is None else {"stream_to": check_stream_path(stream_to)}
+        if events is not None and engine != "compiled":
+            raise ValueError(f"{self.name}: events={events!r} (steps landing on time events) "
+                             f"is an option of engine='compiled', not of engine={engine!r}")
         runner = make_engine(self, engine, order=order, algebraic_loops=algebraic_loops,
                              loop_tolerance=loop_tolerance,
-                             loop_max_iterations=loop_max_iterations)
+                             loop_max_iterations=loop_max_iterations,
+                             **({} if events is None else {"events": events}))
         return runner.run(start_time, stop_time, step, output_interval, record,
                           progress=progress, **options)
 

@@ -150,7 +150,7 @@ def _declare(lib):
     lib.sk_engine_message.argtypes = [P]
     lib.sk_engine_message.restype = ctypes.c_char_p
     lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
-    lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, ip, ip, dp, LL, llp, dp, FLUSH]
+    lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, I, I, ip, ip, dp, LL, llp, dp, FLUSH]
     lib.sk_engine_run.restype = I
     lib.sk_engine_tick_bits.restype = I
     lib.sk_engine_nest_open.argtypes = [P, ctypes.c_char_p, I]
@@ -253,19 +253,40 @@ def _index_entry(system, compiler: str):
 class CompiledEngine(Engine):
     """Monolithic RK4 of all native blocks in generated C, ``substeps`` per macro step (a
     system nesting FMUs: the held-input co-simulation of fmu.nesting in C). The C comes from
-    the system's plan and stays with it (:class:`CompiledModel`)."""
+    the system's plan and stays with it (:class:`CompiledModel`).
+
+    ``lean`` (default True): the RK4 stages evaluate the state derivatives alone
+    (``sk_derivatives_only``: the outputs that feed them) and all outputs are evaluated at
+    the output points only; the states and the recorded values are those of ``lean=False``
+    (the whole stage at every RK4 stage and every step) bit for bit. An output that feeds no
+    derivative is checked for non-finite values at the output points only.
+
+    ``events``: None (default), fixed steps whatever the blocks' time events; ``'land'``: each
+    step is split at the blocks' declared time events (``eq.next_event``, e.g. the brush's
+    contact changes), so that no RK4 stage straddles a switch (RK4's order is kept across
+    them); one short step of 2e-12 s or so crosses each instant. The output points stay
+    those of the clock."""
 
     name = "compiled"
+    EVENTS = (None, "land")
 
-    def __init__(self, system, substeps=None, compiler=None, **kwargs):
+    def __init__(self, system, substeps=None, compiler=None, lean=True, events=None,
+                 **kwargs):
+        if events not in self.EVENTS:
+            raise ValueError(f"{system.name}: events must be None or 'land' (steps landing on "
+                             f"the blocks' time events), got {events!r}")
         if kwargs.get("algebraic_loops") == "iterate":
             raise ValueError(f"{system.name}: the compiled engine does not iterate algebraic "
                              f"loops; use engine='monolithic' or engine='cosim'")
         super().__init__(system, **kwargs)
+        self.lean, self.events = bool(lean), events
         self.substeps = self.plan.monolithic_substeps if substeps is None else \
             check_substeps(substeps, f"{system.name} (compiled engine)")
         nested = [self.components[c] for c, lay in self.plan.layouts.items()
                   if not lay.native and nesting.is_fmu(self.components[c])]
+        if nested and events is not None:
+            raise ValueError(f"{system.name}: events={events!r} needs a system of native blocks "
+                             f"only; it nests FMUs ({', '.join(c.name for c in nested)})")
         if nested and self.order != "gauss-seidel":
             raise ValueError(f"{system.name}: the compiled engine runs a system with FMUs "
                              f"in Gauss-Seidel order only; use engine='cosim' for "
@@ -363,7 +384,8 @@ class CompiledEngine(Engine):
                                                     clock.stop) if rows.value else None, progress)
             status = self.lib.sk_engine_run(
                 handle, tick_words(clock), clock.n_steps, clock.output_every,
-                int(self.substeps), len(names), a, i,
+                int(self.substeps), int(self.lean), int(self.events == "land"), len(names),
+                a, i,
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
                 ctypes.byref(rows), ctypes.byref(fail_t), flush)
             stop_watch()  # the call returns a status, it does not raise
@@ -446,6 +468,10 @@ def make_compiled_engine(system, **kwargs) -> Engine:
     compiler is available. kwargs: those of :class:`cosim.engines.MonolithicEngine`, plus
     ``compiler`` (path of a C compiler)."""
     compiler = kwargs.pop("compiler", None) or build.find_compiler()
+    if compiler is None and kwargs.get("events") is not None:
+        raise ValueError(f"{system.name}: events={kwargs['events']!r} is an option of the "
+                         f"compiled engine, which needs a C compiler (none found: set CC or "
+                         f"install gcc/clang)")
     if compiler is None:
         log.warning("%s: no C compiler found (set CC or install gcc/clang); the 'compiled' "
                     "engine falls back to the Python monolithic engine", system.name)

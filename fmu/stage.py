@@ -3,7 +3,11 @@
 ``sk_stage(t, X, ...)`` is one stage of :class:`cosim.engines.MonolithicEngine`: every output
 in the master's schedule order, every connected input and every state derivative, from one
 ``sympy.cse`` per connected part of the system (components linked by connections), so a
-subexpression is computed once per stage, within a block and across blocks. Its
+subexpression is computed once per stage, within a block and across blocks.
+``sk_derivatives_only`` is the same code cut down to what the state derivatives need (the
+outputs that feed them through connections; no stores to Y or U): the runtime's RK4 stages
+that no one reads the outputs of. Its values are those of sk_stage bit for bit (the same
+lines of the same elimination, only fewer). Their
 subexpressions of fixed parameters only go to ``sk_constants`` and those of time and fixed
 parameters only to ``sk_time_functions``, which the runtime evaluates less often. Copies of a
 part with the same structure (N loops in one System) share one generated text, re-indexed.
@@ -38,12 +42,12 @@ def _parts(model) -> list[list[str]]:
 
 
 def stage_source(model) -> tuple[str, int, int]:
-    """(C of ``sk_constants``, ``sk_time_functions`` and ``sk_stage``, number of constants,
-    number of time functions) of a FusedModel: each connected part's stage functions from the
-    code of its structure (one ``sympy.cse`` per distinct structure: N copies of a loop cost
-    one), re-indexed into the model's arrays; sk_constants, sk_time_functions and sk_stage
-    call them all."""
-    C, calls = [], ([], [], [])
+    """(C of ``sk_constants``, ``sk_time_functions``, ``sk_stage`` and
+    ``sk_derivatives_only``, number of constants, number of time functions) of a FusedModel:
+    each connected part's stage functions from the code of its structure (one ``sympy.cse``
+    per distinct structure: N copies of a loop cost one), re-indexed into the model's arrays;
+    the sk_ functions call them all."""
+    C, calls = [], tuple([] for _ in _STAGE_FUNCTIONS)
     nk = ntf = 0
     for n, members in enumerate(_parts(model)):
         part = _Part(model, members, nk, ntf)
@@ -67,11 +71,14 @@ _STAGE_FUNCTIONS = (
     ("constants", "const double *P, double *K", "P, K"),
     ("time_functions", "double t, const double *P, const double *K, double *TF", "t, P, K, TF"),
     ("stage", "double t, const double *X, double *U, double *Y, const double *P, "
-              "const double *K, const double *TF, double *DX", "t, X, U, Y, P, K, TF, DX"))
+              "const double *K, const double *TF, double *DX", "t, X, U, Y, P, K, TF, DX"),
+    ("derivatives_only", "double t, const double *X, const double *U, const double *P, "
+                         "const double *K, const double *TF, double *DX", "t, X, U, P, K, TF, DX"))
 _STAGE_COMMENTS = (
     "/* the subexpressions of fixed parameters only: computed before the model runs */",
     "/* the subexpressions of time and fixed parameters only, at time t */",
-    "/* outputs in schedule order, connected inputs and state derivatives at (t, X) */")
+    "/* outputs in schedule order, connected inputs and state derivatives at (t, X) */",
+    "/* the state derivatives at (t, X) alone: sk_stage's lines that they need */")
 
 #: _Stage.source per part structure (N copies of a loop, or a sweep's systems, share one)
 _TEMPLATES: dict = {}
@@ -132,12 +139,15 @@ _FIXED, _TIME, _VARYING = 0, 1, 2
 
 class _Stage:
     """The stage code of a connected part, from one ``sympy.cse`` over the whole part, in
-    three functions (called by the model's sk_stage, sk_constants and sk_time_functions):
+    four functions (called by the model's sk_stage, sk_derivatives_only, sk_constants and
+    sk_time_functions):
 
     * stage(t, X, U, Y, P, K, TF, DX): every output in schedule order, every connected input
       and every state derivative at (t, X). A subexpression is computed once per stage: shared
       by a block's output groups and its derivatives, and across blocks where an input is
       another block's state (the tracker's measured heading is the platform's state).
+    * derivatives_only(t, X, U, P, K, TF, DX): the lines of stage that the DX stores need,
+      the same text (so the same values, bit for bit), without the Y and U stores.
     * constants(P, K): the largest subexpressions of fixed parameters only (``1/m``,
       ``atan2(w, l/2)``...), taken out of the stage: the runtime computes them before the
       model runs (fixed parameters cannot change later), not at every stage.
@@ -243,9 +253,9 @@ class _Stage:
                 env[s] = value
         return env
 
-    def source(self) -> tuple[list, list, list, int, int]:
-        """Bodies of the part's constants, time functions and stage (C lines), numbers of
-        constants and of time functions."""
+    def source(self) -> tuple[list, list, list, list, int, int]:
+        """Bodies of the part's constants, time functions, stage and derivatives alone (C
+        lines), numbers of constants and of time functions."""
         part = self.part
         for g in part.groups:
             lay = part.layouts[g.component]
@@ -264,34 +274,45 @@ class _Stage:
                   [(f"U[{j}]", self._input(j)) for j in sorted(part.driver)] +
                   [(f"DX[{k}]", e) for k, e in enumerate(derivatives)])
         constants, times = (list(h.values()) for h in self.hoisted)
-        return (self._body(constants, [(self.c_names[s], s) for s in constants], "c"),
-                self._body(times, [(self.c_names[s], s) for s in times], "c"),
-                self._body([s for s in self.defs if s not in self.level], stores, "w"),
-                len(constants), len(times))
+        stage, derivatives_only = self._body(
+            [s for s in self.defs if s not in self.level], stores, "w",
+            lambda target: target.startswith("DX["))
+        return (self._body(constants, [(self.c_names[s], s) for s in constants], "c")[0],
+                self._body(times, [(self.c_names[s], s) for s in times], "c")[0],
+                stage, derivatives_only, len(constants), len(times))
 
-    def _body(self, named: list, stores: list, prefix: str) -> list:
+    def _body(self, named: list, stores: list, prefix: str, only=None) -> list:
         """C lines of one function: the ``named`` values and the ``stores``; the hoisted
-        values a function computes are its locals (``k<i>``, ``s<i>``) before their store."""
+        values a function computes are its locals (``k<i>``, ``s<i>``) before their store.
+        With ``only`` (a test of a store's target), also the lines of the stores it keeps:
+        :func:`_straight_line`."""
         own = set(named)
         c_names = {s: n for s, n in self.c_names.items() if s not in own}
-        return _straight_line({s: self.defs[s] for s in named}, stores, c_names, prefix)
+        return _straight_line({s: self.defs[s] for s in named}, stores, c_names, prefix, only)
 
 
-def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: str) -> list:
-    """C lines of a function body: the ``named`` values (symbol -> expression) and the
+def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: str,
+                   only=None) -> list:
+    """C lines of function bodies: the ``named`` values (symbol -> expression) and the
     ``stores`` (C target, expression) after one ``sympy.cse``; temporaries in dependency
-    order, then the stores, so that no store can alias a later load."""
+    order, then the stores, so that no store can alias a later load. Returns [body], or with
+    ``only`` (a test of a store's target) [body, the body of the kept stores alone]: the same
+    lines, those the kept stores do not need left out, so their values are the same bits."""
     syms = list(named)
     temps, reduced = sp.cse([named[s] for s in syms] + [e for _, e in stores],
                             symbols=sp.numbered_symbols(prefix))
     values = dict(temps)
     values.update(zip(syms, reduced))
-    stored = reduced[len(syms):]
+    stored = list(zip((target for target, _ in stores), reduced[len(syms):]))
     printer = CPrinter(c_names)
-    lines = [f"    const double {sym} = {printer.doprint(values[sym])};"
-             for sym in _dependency_order(values, stored)]
-    return lines + [f"    {target} = {printer.doprint(e)};"
-                    for (target, _), e in zip(stores, stored)]
+    lines = {sym: f"    const double {sym} = {printer.doprint(values[sym])};"
+             for sym in values}  # one printing per temporary, shared by both bodies
+    bodies = []
+    for chosen in [stored] + ([[s for s in stored if only(s[0])]] if only else []):
+        order = _dependency_order(values, [e for _, e in chosen])
+        bodies.append([lines[sym] for sym in order] +
+                      [f"    {target} = {printer.doprint(e)};" for target, e in chosen])
+    return bodies
 
 
 def _dependency_order(values: dict, roots: Sequence[sp.Expr]) -> list:

@@ -1,5 +1,6 @@
 /* The limit of case 1: the compiled engine's generated step function (sk_model.c + the
-   runtime's sk_advance, the very code engine='compiled' runs) driven by a C loop, no Python.
+   runtime's sk_advance_mode, the very code engine='compiled' runs: derivatives alone in the
+   RK4 stages, outputs at the output points) driven by a C loop, no Python.
 
    usage: loop_driver values.bin spec.txt out.bin
    values.bin: NP doubles (parameters) then NU doubles (inputs, fixed part), as the engine
@@ -88,12 +89,15 @@ int main(int argc, char **argv)
         while (tick < stop) {
             long long h = step < stop - tick ? step : stop - tick;
             long long next = tick + h;
-            if (sk_advance(m, (double)tick / (double)D, (double)h / (double)D, substeps,
-                           (double)next / (double)D) != SK_OK) {
+            int output = (next - start) % out_ticks == 0 || next == stop;
+            if (sk_advance_mode(m, (double)tick / (double)D, (double)h / (double)D, substeps,
+                                (double)next / (double)D,
+                                output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY)
+                != SK_OK) {
                 fprintf(stderr, "%s\n", m->msg);
                 return 1;
             }
-            if ((next - start) % out_ticks == 0 || next == stop) {
+            if (output) {
                 row = out + rows * width;
                 row[0] = (double)next / (double)D;
                 for (int j = 0; j < n_rec; j++)

@@ -3,6 +3,7 @@
    (macro_steps: every step `step` long but the last, which ends at the stop tick;
    is_output_tick: every output_every steps and at the stop); the time column equals the
    Clock's bit for bit (tests/test_compiled_engine.py). Recording in C. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -179,12 +180,57 @@ static double tick_time(sk_tick tick, sk_tick D)
     return tick < 0 ? -value : value;
 }
 
+/* One macro step from t over h (`substeps` RK4 substeps) ending at t_end, split at the
+   blocks' declared time events (sk_next_event) so that no RK4 stage sees both sides of a
+   switch: a piece ends `gap` before each event te, one short RK4 step crosses
+   [te - gap, te + gap] (its stages may see either side: it moves the states by O(gap)), and
+   the next piece starts at te + gap. Comparisons of time made in floating point round to
+   either side of te itself, hence the gap, well above the rounding of t (1e-12 s plus 256
+   ulps of t_end). *te_cache: the next event after the last lookup (valid while it lies
+   ahead of t - gap: events depend on time and fixed parameters only). `mode` as
+   sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
+   leave the outputs stale. */
+#if SK_NFMU == 0
+static int advance_landing(SkModel *m, double t, double h, int substeps, double t_end,
+                           int mode, double *te_cache)
+{
+    const double gap = 1e-12 + 256.0 * DBL_EPSILON * fabs(t_end);
+    double cur = t;
+    int status;
+    while (1) {
+        double te, end;
+        int n;
+        if (!(*te_cache > cur - gap)) /* the cached event is behind: look the next one up */
+            *te_cache = sk_next_event(cur - gap, m->P);
+        te = *te_cache;
+        if (te - gap >= t_end) /* no event in reach: the rest of the step in one piece */
+            return sk_advance_mode(m, cur, t_end - cur, substeps, t_end, mode);
+        end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
+        if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
+            *te_cache = sk_next_event(te, m->P);
+            continue;
+        }
+        n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
+        status = sk_advance_mode(m, cur, end - cur, n < 1 ? 1 : n, end,
+                                 end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        if (status != SK_OK || end == t_end)
+            return status;
+        cur = end;
+    }
+}
+#endif
+
 /* Run `n_steps` macro steps from the start tick: each `step` ticks long but the last, which
    ends at the stop tick (ticks[0..7]: start, stop, step, D, each as low and high 64-bit
    words). Outputs at the start, every `output_every` steps and at the stop. P and the fixed
    part of U must be set; states start from the *_start parameters. Writes up to `capacity`
    rows of (time, recorded...) into out and the row count into *rows, also on failure (the
-   rows before the failure are kept). */
+   rows before the failure are kept). `lean` nonzero: the RK4 stages evaluate the state
+   derivatives alone and the outputs are evaluated at the output points only (the same
+   states and recorded values bit for bit; an output that feeds no derivative is checked for
+   non-finite values at the output points); 0: the whole stage at every RK4 stage and every
+   step (the reference the tests compare with). `land` nonzero: the steps are split at the
+   blocks' time events (advance_landing). */
 /* `flush` (may be NULL): called with the number of rows in `out` when it is full; it takes
    them (a streaming writer: cosim.results.ResultWriter) and returns 0, and recording starts
    again at the top of `out`; nonzero stops the run (SK_ERROR). Without it a full buffer is
@@ -192,7 +238,8 @@ static double tick_time(sk_tick tick, sk_tick D)
 typedef int (*sk_flush_fn)(long long rows);
 
 SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_steps,
-                                long long output_every, int substeps, int n_rec,
+                                long long output_every, int substeps, int lean, int land,
+                                int n_rec,
                                 const int *rec_array, const int *rec_index, double *out,
                                 long long capacity, long long *rows, double *fail_step_time,
                                 sk_flush_fn flush)
@@ -201,7 +248,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         D = tick_of(ticks + 6);
     const double h_full = tick_time(step, D);
     sk_tick tick = start;
-    double t = tick_time(start, D), t_next;
+    double t = tick_time(start, D), t_next, te_cache = -HUGE_VAL;
     long long k;
     int status;
     *rows = 0;
@@ -229,14 +276,23 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     if (*rows < capacity)
         record(m, t, n_rec, rec_array, rec_index, out + (*rows)++ * (n_rec + 1));
     for (k = 1; k <= n_steps; k++) {
-        int last = k == n_steps;
+        int last = k == n_steps, output = last || k % output_every == 0;
         sk_tick next = last ? stop : tick + step;
         t_next = tick_time(next, D);
         *fail_step_time = t;
-        status = sk_advance(m, t, last ? tick_time(next - tick, D) : h_full, substeps, t_next);
+        const double h = last ? tick_time(next - tick, D) : h_full;
+        const int mode = !lean ? 0 : output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY;
+#if SK_NFMU == 0
+        if (land)
+            status = advance_landing(m, t, h, substeps, t_next, mode, &te_cache);
+        else
+#else
+        (void)land; (void)te_cache; /* the Python side refuses land with nested FMUs */
+#endif
+            status = sk_advance_mode(m, t, h, substeps, t_next, mode);
         if (status != SK_OK)
             return status;
-        if (k % output_every == 0 || last) {
+        if (output) {
             if (*rows >= capacity) {
                 if (!flush) {
                     strcpy(m->msg, "output buffer full");

@@ -106,6 +106,30 @@ static int stage(SkModel *m, double t, const double *x, double *dx)
     sk_stage(t, x, m->U, m->Y, m->P, m->K, m->TF, dx);
     return check_outputs(m, t);
 }
+
+/* The derivatives alone at (t, x) into dx (sk_derivatives_only: the values of stage() bit
+   for bit, without the outputs no derivative needs). If one is not finite, the whole stage
+   is evaluated again, so that a non-finite output is reported as stage() reports it; an
+   output that feeds no derivative is checked where the outputs are evaluated (the output
+   points). */
+static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
+{
+    double s0 = 0.0, s1 = 0.0;
+    int i = 0;
+    if (t != m->tf_time) {
+        sk_time_functions(t, m->P, m->K, m->TF);
+        m->tf_time = t;
+    }
+    sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
+    for (; i + 2 <= SK_NX; i += 2) {
+        s0 += dx[i]; s1 += dx[i + 1];
+    }
+    for (; i < SK_NX; i++)
+        s0 += dx[i];
+    if (isfinite(s0 + s1))
+        return SK_OK;
+    return stage(m, t, x, dx);
+}
 #endif
 
 int sk_outputs(SkModel *m, double t)
@@ -204,6 +228,12 @@ int sk_substeps(SkModel *m, double t, double h, int *n)
 /* Held-input co-simulation of native blocks and nested FMUs, as cosim.engines.CosimEngine
    (Gauss-Seidel): the generated sk_mixed_step steps every component in the plan's order
    (cosim.plan, its steps and refreshes), then all outputs are evaluated at t_end. */
+int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
+{
+    (void)mode; /* the held-input steps have no stage to lean */
+    return sk_advance(m, t, h, substeps, t_end);
+}
+
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
 {
     if (h > 0.0) {
@@ -218,8 +248,20 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
 #else
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
 {
+    return sk_advance_mode(m, t, h, substeps, t_end, SK_LEAN_STAGES);
+}
+
+/* RK4 from t over h in `substeps` equal substeps, ending at t_end. Modes (bits):
+   SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
+   stage (the outputs at every stage; the same states bit for bit); SK_STATES_ONLY: after the
+   step only the derivatives at (t_end, X) are evaluated (the next step's first stage), the
+   outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point. */
+int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
+{
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
     double dt = h / substeps;
+    int (*eval)(SkModel *, double, const double *, double *) =
+        (mode & SK_LEAN_STAGES) ? derivatives_at : stage;
     int i, k;
     if (SK_NX > 0 && h > 0.0) {
         for (k = 0; k < substeps; k++) {
@@ -229,16 +271,18 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
             if (k == 0 && t == m->time) {
                 /* k1 = the derivatives at (time, X), which the refresh at the end of the
                    previous step already evaluated (again only if an input changed since) */
-                int status = sk_refresh(m);
-                if (status != SK_OK) return status;
+                if (m->dirty != SK_DIRTY_OUTPUTS) {
+                    int status = sk_refresh(m);
+                    if (status != SK_OK) return status;
+                }
                 memcpy(k1, m->DX, sizeof(double) * SK_NX);
-            } else if (stage(m, tk, X, k1)) return SK_NONFINITE;
+            } else if (eval(m, tk, X, k1)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
-            if (stage(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
+            if (eval(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];
-            if (stage(m, tk + dt / 2, xs, k3)) return SK_NONFINITE;
+            if (eval(m, tk + dt / 2, xs, k3)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt * k3[i];
-            if (stage(m, tk + dt, xs, k4)) return SK_NONFINITE;
+            if (eval(m, tk + dt, xs, k4)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
         }
         for (i = 0; i < SK_NX; i++) {
@@ -251,6 +295,11 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
                          sk_var_name[sk_x_vr[i]], X[i], t_end);
                 return SK_NONFINITE;
             }
+        }
+        if (mode & SK_STATES_ONLY) {
+            m->time = t_end;
+            m->dirty = SK_DIRTY_OUTPUTS;
+            return derivatives_at(m, t_end, X, m->DX);
         }
     }
     m->time = t_end; /* the caller's exact end time, not t + h rounded */
@@ -481,7 +530,7 @@ int sk_state_check(SkModel *m, const SkState *s, size_t size, const char *guid,
     if (!bad && s->checksum != body_checksum(s))
         bad = "its checksum does not match (damaged)";
     if (!bad && (s->m.magic != SK_MAGIC || (s->m.running != 0 && s->m.running != 1) ||
-                 (s->m.dirty != 0 && s->m.dirty != 1) || s->m.msg[sizeof s->m.msg - 1] != '\0'))
+                 (s->m.dirty != 0 && s->m.dirty != 1 && s->m.dirty != SK_DIRTY_OUTPUTS) || s->m.msg[sizeof s->m.msg - 1] != '\0'))
         bad = "its instance fields are not valid";
     if (!bad && (!isfinite(s->m.time) || !all_finite(s->m.P, SK_NP) ||
                  !all_finite(s->m.X, SK_NX) || !all_finite(s->m.U, SK_NU) ||

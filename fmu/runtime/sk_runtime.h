@@ -21,6 +21,14 @@
 #define SK_NFMU 0
 #endif
 
+/* m->dirty: the outputs are stale but DX holds the derivatives at (time, X) (a step of
+   sk_advance_mode with SK_STATES_ONLY) */
+#define SK_DIRTY_OUTPUTS 2
+
+/* modes of sk_advance_mode (bits) */
+#define SK_LEAN_STAGES 1    /* RK4 stages no one reads the outputs of: derivatives only */
+#define SK_STATES_ONLY 2    /* after the step, the derivatives only (outputs left stale) */
+
 /* which value failed: an output (index into Y) or a state (index into X) */
 #define SK_FAIL_OUTPUT 1
 #define SK_FAIL_STATE 2
@@ -46,7 +54,8 @@ typedef struct {
     unsigned magic;
     double time;                 /* [s] */
     int running;                 /* 0: states follow the *_start parameters (before/at init) */
-    int dirty;                   /* outputs must be re-evaluated before they are read */
+    int dirty;                   /* outputs must be re-evaluated before they are read;
+                                    SK_DIRTY_OUTPUTS: only they, DX is that at (time, X) */
     double P[SK_DIM(SK_NP)];
     double X[SK_DIM(SK_NX)];
     double U[SK_DIM(SK_NU)];
@@ -88,6 +97,9 @@ void sk_constants(const double *P, double *K);
 void sk_time_functions(double t, const double *P, const double *K, double *TF);
 void sk_stage(double t, const double *X, double *U, double *Y, const double *P, const double *K,
               const double *TF, double *DX);
+/* the derivatives of sk_stage alone (the lines of sk_stage they need: the same bits) */
+void sk_derivatives_only(double t, const double *X, const double *U, const double *P,
+                         const double *K, const double *TF, double *DX);
 void sk_start(const double *P, double *X, double *U);
 /* the earliest time event of the blocks strictly after t [s], HUGE_VAL if none */
 double sk_next_event(double t, const double *P);
@@ -109,6 +121,7 @@ int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
+int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
 int sk_substeps(SkModel *m, double t, double h, int *n);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
 int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params);
