@@ -13,7 +13,7 @@ of the project's stage machinery (no per-block functions, no constants or time-f
 tables, no outputs, no non-finite checks per stage) and records only the states at the
 output points. It is compiled with the compiled engine's flags (``fmu.build.CFLAGS``:
 ``-std=c99 -O2 -ffp-contract=off``) and times its own loop (clock_gettime), so process
-start-up and file I/O are outside the figure. tests/test_benchmarks_smoke.py checks that it
+start-up and file I/O are outside the figure. tests/test_lean_stages.py checks that it
 is the same ODE as the compiled engine's (states agree to 1e-12 over 60 s).
 """
 from __future__ import annotations
@@ -279,24 +279,24 @@ def run(stop: float = STOP, step: float = STEP, output_every: int = 1, repeats: 
     if compiler is None:
         raise RuntimeError("no C compiler found (set CC)")
     with tempfile.TemporaryDirectory(prefix="sk_hand_rk4_") as tmp:
-        folder = Path(tmp)
-        exe = build(folder, compiler)
-        proc = subprocess.run([str(exe), repr(stop), repr(step), str(output_every), str(repeats),
-                               str(folder / "out.bin")], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"{exe.name} failed: {proc.stderr.strip()}")
-        best, rows = proc.stdout.split()
-        data = np.fromfile(folder / "out.bin").reshape(int(rows), -1)
-    return float(best), data
+        return run_built(build(Path(tmp), compiler), stop, step, output_every, repeats)
 
 
-def _best(fn, repeat):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def run_built(exe: Path, stop: float, step: float, output_every: int, repeats: int):
+    """(best wall time [s], rows) of the built executable ``exe`` (see :func:`run`)."""
+    out = exe.parent / "out.bin"
+    proc = subprocess.run([str(exe), repr(stop), repr(step), str(output_every), str(repeats),
+                           str(out)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{exe.name} failed: {proc.stderr.strip()}")
+    best, rows = proc.stdout.split()
+    return float(best), np.fromfile(out).reshape(int(rows), -1)
+
+
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def main(argv=None) -> int:
@@ -317,23 +317,42 @@ def main(argv=None) -> int:
     print(f"load average at start: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     system = make_system()
     stop, n = args.stop, args.repeat
-    print(f"duct_cleaning('reproduction'), {stop:g} s, RK4 at {STEP * 1e3:g} ms, output every "
-          f"step; recorded {RECORD} (the hand-written RK4: its states); best of {n}")
-    hand, _ = run(stop, STEP, 1, n)
+    print(f"duct_cleaning('reproduction'), {stop:g} s, RK4 at {STEP * 1e3:g} ms; recorded "
+          f"{RECORD} (the hand-written RK4: its states); best of {n} rounds, the entries "
+          f"interleaved in each round (the load changes less between them)")
+    from fmu import build as fbuild
     from fmu.compiled import CompiledEngine
-    rows = [("hand-written C RK4 (c/duct_rk4.c)", hand)]
-    system.simulate(0.0, 1.0, STEP, STEP, RECORD, engine="compiled")  # build, cache: not timed
-    rows.append(("System.simulate(engine='compiled')", _best(
-        lambda: system.simulate(0.0, stop, STEP, STEP, RECORD, engine="compiled"), n)))
-    for lean in (True, False):
-        engine = CompiledEngine(system, lean=lean)
-        engine.run(0.0, 1.0, STEP, STEP, RECORD)
-        rows.append((f"CompiledEngine(lean={lean}).run()",
-                     _best(lambda: engine.run(0.0, stop, STEP, STEP, RECORD), n)))
-    rows.append(("C loop over the generated C (c/loop_driver.c)",
-                 run_c_loop(system, RECORD, 0.0, stop, STEP, STEP, repeats=n)[0]))
-    for label, seconds in rows:
-        print(f"  {label:48s} {seconds * 1e3:8.2f} ms   {seconds / hand:5.2f}x hand-written")
+    engines = {lean: CompiledEngine(system, lean=lean) for lean in (True, False)}
+    best: dict = {}
+    with tempfile.TemporaryDirectory(prefix="sk_hand_rk4_") as tmp:
+        exe = build(Path(tmp), fbuild.find_compiler())
+        for every, label in ((1, "output every step"), (1000, "output every 1 s")):
+            out = STEP * every
+            entries = {
+                "hand-written C RK4 (c/duct_rk4.c)":
+                    lambda: run_built(exe, stop, STEP, every, 1)[0],
+                "System.simulate(engine='compiled')": lambda: _seconds(
+                    lambda: system.simulate(0.0, stop, STEP, out, RECORD, engine="compiled")),
+                "CompiledEngine(lean=True).run()": lambda: _seconds(
+                    lambda: engines[True].run(0.0, stop, STEP, out, RECORD)),
+                "CompiledEngine(lean=False).run() (whole stages)": lambda: _seconds(
+                    lambda: engines[False].run(0.0, stop, STEP, out, RECORD))}
+            for fn in entries.values():  # warm: builds, caches, imports
+                fn()
+            for _ in range(n):
+                for name, fn in entries.items():
+                    best[label, name] = min(best.get((label, name), float("inf")), fn())
+            names = list(entries)
+            if every == 1:  # built once per call: its own best of n, right after the rounds
+                names.append("C loop over the generated C (c/loop_driver.c)")
+                best[label, names[-1]] = run_c_loop(system, RECORD, 0.0, stop, STEP, out,
+                                                    repeats=n)[0]
+            hand = best[label, "hand-written C RK4 (c/duct_rk4.c)"]
+            print(f" {label}:")
+            for name in names:
+                seconds = best[label, name]
+                print(f"  {name:50s} {seconds * 1e3:8.2f} ms   {seconds / hand:5.2f}x "
+                      f"hand-written")
     print(f"load average at end: {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
 

@@ -13,6 +13,8 @@ from .common import Figure, best_of, deviation, fmt_time, table, verdict
 
 #: recorded by every entry: the platform's states (as outputs) and the motor torque (algebraic)
 RECORD = ["platform.position", "platform.heading", "platform.v_body", "motor.tau"]
+#: the hand-written C RK4 of the same ODE (c/duct_rk4.c), the peer at the C limit
+HAND = "hand-written C RK4 (c/duct_rk4.c)"
 STEP = OUTPUT = 1e-3
 
 
@@ -122,6 +124,13 @@ def run(quick: bool = False, stop: float | None = None, repeat: int | None = Non
         except Exception as err:  # pragma: no cover
             figs["C loop over the generated C (limit)"] = Figure(
                 "C loop over the generated C (limit)", None, note=f"failed: {err}")
+        # the peer at the C limit: the same ODE by hand (benchmarks/hand_rk4.py), its states
+        try:
+            from . import hand_rk4
+            t, rows = hand_rk4.run(stop, STEP, int(round(OUTPUT / STEP)), repeat)
+            figs[HAND] = Figure(HAND, t, rows[:, 2:4], note="timed inside C; records the states")
+        except Exception as err:  # pragma: no cover
+            figs[HAND] = Figure(HAND, None, note=f"failed: {err}")
 
     # accuracy context: the reference's own step error (RK4 at 1 ms against 0.1 ms)
     if compiled_ok:
@@ -166,6 +175,10 @@ def run(quick: bool = False, stop: float | None = None, repeat: int | None = Non
         targets["compiled within 1.2x of the C loop"] = (
             comp / climit.seconds <= 1.2, f"{comp / climit.seconds:.2f}x through System.simulate; "
                                           f"{ro / climit.seconds:.2f}x for run() alone")
+    hand = figs.get(HAND)
+    if comp and hand and hand.seconds:
+        targets["compiled within 1.1x of the hand-written C RK4"] = (
+            comp / hand.seconds <= 1.1, f"{comp / hand.seconds:.2f}x through System.simulate")
     ctrl = figs.get("python-control (nlsys+interconnect, RK45)")
     if ctrl and ctrl.seconds:
         for eng in ("python co-simulation", "python monolithic (reference)"):

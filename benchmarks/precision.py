@@ -18,7 +18,8 @@ the 10 ms output points. Peers, each on the same generated block functions
 (:mod:`benchmarks.peers`): scipy ``solve_ivp`` (RK45 and DOP853) straight through, the same
 restarted at the switching instants (switch-aware), SUNDIALS CVODE (BDF, as bundled by fmpy:
 ``fmpy.simulate_fmu(solver='CVode')`` on the exported model-exchange FMU); ours: the compiled
-engine and the Python engines at several fixed RK4 steps. For every error level 1e-4 ... 1e-8 m
+engine and the Python engines at several fixed RK4 steps, and the compiled engine with its
+steps landing on the switching instants (``events='land'``). For every error level 1e-4 ... 1e-8 m
 the table gives the fastest configuration of each entry reaching it.
 """
 from __future__ import annotations
@@ -40,6 +41,8 @@ PLOT = HERE.parent / "docs" / "figures" / "work-precision.png"
 STOP, OUTPUT = 20.0, 0.01
 LEVELS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 POSITION = "platform.z"  # the tracked point (X, Y) [m]
+#: the compiled engine with its steps split at the brush's switching instants
+LANDING = "compiled engine, events='land' (RK4)"
 REF_RTOL, REF_ATOL = 1e-13, 1e-15
 GAP = 1e-12  # [s] kept clear of each switching instant by the pieces (see scipy_run)
 
@@ -212,14 +215,16 @@ def configurations(stop, quick, skip=()):
     rtols = [1e-6] if quick else [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
     out = []
 
-    def engine(name, h):
+    def engine(name, h, events=None):
         def run():
-            r = system.simulate(0.0, stop, h, OUTPUT, [POSITION], engine=name)
+            r = system.simulate(0.0, stop, h, OUTPUT, [POSITION], engine=name, events=events)
             return _engine_positions(r)
         return run
 
     for h in steps:
-        out.append(("compiled engine (RK4)", f"h = {h * 1e3:g} ms", engine("compiled", h), 3))
+        out.append(("compiled engine (RK4)", f"h = {h * 1e3:g} ms", engine("compiled", h), 5))
+    for h in steps:
+        out.append((LANDING, f"h = {h * 1e3:g} ms", engine("compiled", h, "land"), 5))
     for name, label in (("monolithic", "python monolithic (RK4)"),
                         ("cosim", "python co-simulation (RK4)")):
         if any(s in label.lower() for s in skip):
@@ -303,7 +308,7 @@ def run(quick: bool = False, stop: float | None = None, skip=(), plot: Path | No
             out(f"  {entry} {setting}: failed: {exc}")
             continue
         results.append(dict(entry=entry, setting=setting, seconds=seconds, error=err))
-        out(f"  {entry:34s} {setting:14s} {seconds * 1e3:10.2f} ms   max error {err:.2e} m")
+        out(f"  {entry:36s} {setting:14s} {seconds * 1e3:10.2f} ms   max error {err:.2e} m")
     rows, summary = work_precision(results)
     out("")
     out(table(rows[1:], rows[0]))
@@ -315,7 +320,8 @@ def run(quick: bool = False, stop: float | None = None, skip=(), plot: Path | No
 
 def work_precision(results):
     """Per error level, the fastest configuration of each entry reaching it, and the ratio
-    of the fastest peer (not ours) to the compiled engine."""
+    of the fastest peer (not ours) to the fastest compiled-engine configuration (fixed steps
+    or landing on the switches)."""
     entries = list(dict.fromkeys(r["entry"] for r in results))
     header = ["max error <="] + entries + ["fastest peer / compiled"]
     rows, summary = [header], {}
@@ -325,14 +331,16 @@ def work_precision(results):
         for e in entries:
             ok = [r for r in results if r["entry"] == e and r["error"] <= level]
             best[e] = min(ok, key=lambda r: r["seconds"]) if ok else None
-        comp = best.get("compiled engine (RK4)")
+        comps = [best[e] for e in entries if e.startswith("compiled engine") and best[e]]
+        comp = min(comps, key=lambda r: r["seconds"]) if comps else None
         peers = [b for e, b in best.items() if b is not None and not e.startswith(ours)]
         fastest = min(peers, key=lambda r: r["seconds"]) if peers else None
         ratio = fastest["seconds"] / comp["seconds"] if comp and fastest else None
         summary[level] = dict(compiled=comp, fastest_peer=fastest, ratio=ratio)
         cells = [f"{b['seconds'] * 1e3:.1f} ms ({b['setting']})" if b else "not reached"
                  for b in best.values()]
-        verdict = (f"{ratio:.1f}x ({fastest['entry']})" if ratio is not None else
+        verdict = (f"{ratio:.1f}x ({fastest['entry']}; compiled: {comp['entry']}, "
+                   f"{comp['setting']})" if ratio is not None else
                    "no peer reaches it" if comp else "compiled does not reach it")
         rows.append([f"{level:.0e} m"] + cells + [verdict])
     return rows, summary

@@ -56,7 +56,8 @@ def test_second_system_lean_equals_whole_stages_bit_for_bit():
     system = duct_cleaning("reproduction", tracker="observer", motor_lag=True, substeps=3)
     assert system.plan().monolithic_substeps == 3
     assert_bits(*both(system, 0.0, 5.0, 2e-3))
-    assert_bits(*both(system, 0.0, 5.0, 2e-3, 0.05, record=["platform.z", "observer.load_estimate"]))
+    assert_bits(*both(system, 0.0, 5.0, 2e-3, 0.05,
+                      record=["platform.z", "observer.load_estimate"]))
 
 
 def _function(source: str, name: str) -> str:

@@ -530,7 +530,8 @@ int sk_state_check(SkModel *m, const SkState *s, size_t size, const char *guid,
     if (!bad && s->checksum != body_checksum(s))
         bad = "its checksum does not match (damaged)";
     if (!bad && (s->m.magic != SK_MAGIC || (s->m.running != 0 && s->m.running != 1) ||
-                 (s->m.dirty != 0 && s->m.dirty != 1 && s->m.dirty != SK_DIRTY_OUTPUTS) || s->m.msg[sizeof s->m.msg - 1] != '\0'))
+                 (s->m.dirty != 0 && s->m.dirty != 1 && s->m.dirty != SK_DIRTY_OUTPUTS) ||
+                 s->m.msg[sizeof s->m.msg - 1] != '\0'))
         bad = "its instance fields are not valid";
     if (!bad && (!isfinite(s->m.time) || !all_finite(s->m.P, SK_NP) ||
                  !all_finite(s->m.X, SK_NX) || !all_finite(s->m.U, SK_NU) ||

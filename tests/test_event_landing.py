@@ -1,0 +1,106 @@
+"""Steps landing on time events in the compiled engine (issue 19, item 2):
+``System.simulate(engine='compiled', events='land')`` splits each RK4 step at the blocks'
+declared time events (``eq.next_event``).
+
+Reference: the exact solution of x' = -x + s(t), s a square wave switching at instants off
+the step grid (piecewise exponential): with the steps landing on the switches RK4 is fourth
+order (halving h divides the error by 16); without, a step straddling a jump makes it first
+order.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from blocks.block import Block
+from blocks.symbolic import select
+from cosim.duct.scenarios import duct_cleaning
+from cosim.system import System
+
+pytestmark = pytest.mark.needs_cc
+
+#: the instants [s] at which Square's s(t) switches (off any step grid used below)
+SWITCHES = (0.1234567, 0.3580245, 0.5925923, 0.8271601)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _engine_cache(tmp_path_factory):
+    """Compiled engines of this module go to a fresh cache folder."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
+        yield
+
+
+class Square(Block):
+    """x' = -x + s(t), s = 1 before the first switch, then -1, 1, -1, 1 (SWITCHES)."""
+
+    def declare(self, eq):
+        x = eq.state("x", 1, "1", start=0.0)
+        t = eq.time
+        signs = [(1 if k % 2 == 0 else -1, t < e) for k, e in enumerate(SWITCHES)]
+        s = select(*signs, (1 if len(SWITCHES) % 2 == 0 else -1, True))
+        eq.der(x, -x + s)
+        eq.output("y", x)
+        eq.next_event(select(*((e, e > t) for e in SWITCHES), (sp.oo, True)))
+
+
+def exact(times) -> np.ndarray:
+    """x(t) of Square from x(0) = 0: on each piece of constant s, s + (x_i - s) e^-(t - t_i)."""
+    edges = [0.0, *SWITCHES, math.inf]
+    out = []
+    for t in times:
+        x, sign = 0.0, 1.0
+        for a, b in zip(edges, edges[1:]):
+            if t <= b:
+                out.append(sign + (x - sign) * math.exp(-(t - a)))
+                break
+            x = sign + (x - sign) * math.exp(-(b - a))
+            sign = -sign
+    return np.array(out)
+
+
+def square_system() -> System:
+    s = System("square")
+    s.add(Square("sq"))
+    return s
+
+
+def error(h, events) -> float:
+    r = square_system().simulate(0.0, 1.0, h, 0.05, ["sq.y"], engine="compiled",
+                                 events=events)
+    assert np.allclose(r["time"], np.linspace(0.0, 1.0, 21), rtol=0, atol=1e-15)
+    return float(np.max(np.abs(r["sq.y"] - exact(r["time"]))))
+
+
+def test_landing_restores_fourth_order_across_switches():
+    landed = [error(h, "land") for h in (0.05, 0.025, 0.0125)]
+    fixed = [error(h, None) for h in (0.05, 0.025, 0.0125)]
+    assert landed[-1] > 1e-11  # above rounding and the O(1e-12) crossing steps
+    for coarse, fine in zip(landed, landed[1:]):
+        assert 13 < coarse / fine < 19, landed  # RK4: h / 2 -> error / 16
+    # straddling the jumps: first order, far larger
+    assert all(f > 100 * g for f, g in zip(fixed, landed)), (fixed, landed)
+    assert fixed[0] / fixed[-1] < 8
+
+
+def test_landing_without_events_changes_nothing():
+    system = duct_cleaning("reproduction", F_s=0.0)  # the brush still declares its instants
+    a = system.simulate(0.0, 2.0, 1e-3, engine="compiled", record=["platform.z"])
+    b = system.simulate(0.0, 2.0, 1e-3, engine="compiled", record=["platform.z"],
+                        events="land")
+    assert np.array_equal(a["time"], b["time"])
+    # without the brush force the switches change nothing the states feel: the same to
+    # rounding and O(1e-12 s) crossing steps
+    assert np.max(np.abs(a["platform.z[1]"] - b["platform.z[1]"])) < 1e-12
+
+
+def test_events_option_is_checked():
+    s = square_system()
+    with pytest.raises(ValueError, match=r"square: events must be None or 'land'.*'always'"):
+        s.simulate(0.0, 1.0, 0.1, engine="compiled", events="always")
+    with pytest.raises(ValueError, match=r"events='land'.*engine='compiled', not of "
+                                         r"engine='monolithic'"):
+        s.simulate(0.0, 1.0, 0.1, engine="monolithic", events="land")
