@@ -304,6 +304,7 @@ def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: 
     values = dict(temps)
     values.update(zip(syms, reduced))
     stored = list(zip((target for target, _ in stores), reduced[len(syms):]))
+    stored = _share_calls(values, stored, c_names, prefix, only)
     printer = CPrinter(c_names)
     lines = {sym: f"    const double {sym} = {printer.doprint(values[sym])};"
              for sym in values}  # one printing per temporary, shared by both bodies
@@ -313,6 +314,72 @@ def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: 
         bodies.append([lines[sym] for sym in order] +
                       [f"    {target} = {printer.doprint(e)};" for target, e in chosen])
     return bodies
+
+
+#: the functions whose calls _share_calls shares: costly enough to skip for a comparison
+_SHARED_CALLS = (sp.tanh, sp.sinh, sp.cosh, sp.exp, sp.log, sp.sin, sp.cos, sp.tan, sp.asin,
+                 sp.acos, sp.atan)
+
+
+#: at most this many earlier calls of its family a call compares its argument with
+_SHARED_CANDIDATES = 8
+
+
+class _Reuse(sp.Function):
+    """``_Reuse(a, f(a), b1, fb1, b2, fb2...)``: f(a), taken from the first fbi = f(bi)
+    whose bi is the same double as a bit for bit (``sk_same``, fmu/runtime/sk_runtime.h)."""
+
+    def _ccode(self, printer):
+        a, call, *pairs = (printer._print(x) for x in self.args)
+        text = f"({call})"
+        for b, fb in reversed(list(zip(pairs[::2], pairs[1::2]))):
+            text = f"(sk_same({a}, {b}) ? ({fb}) : {text})"
+        return text
+
+
+def _share_calls(values: dict, stored: list, c_names: dict, prefix: str, only=None) -> list:
+    """Calls of one costly function (_SHARED_CALLS) whose arguments are the same expression
+    but for their parameter and constant leaves (``K[i]``, ``P[i]``, ``TF[i]``) share their
+    value when the arguments turn out equal at run time: a block's model of another with
+    the same parameter values (the tracker's model of the platform: 4 of the duct loop's 8
+    tanh per stage). Every call of such a family becomes a temporary with its argument in
+    another; the first (in dependency order, those the ``only`` stores need before the
+    others) calls the function, each later one is ``_Reuse(a, f(a), a_earlier, f_earlier,
+    ...)`` (the _SHARED_CANDIDATES calls before it): the same bits as f(a) always. Adds the
+    temporaries to ``values``; returns ``stored`` with the calls replaced."""
+    fixed = {s for s, name in c_names.items() if re.match(r"(K|P|TF)\[", name)}
+    order = _dependency_order(values, [e for _, e in stored])
+    needed = set(_dependency_order(values, [e for t, e in stored if only(t)])) if only else set()
+    families: dict = {}
+    for k, (sym, expr) in enumerate([(s, values[s]) for s in order] + stored):
+        rank = (0 if sym in needed or (only and isinstance(sym, str) and only(sym)) else 1, k)
+        for call in sp.preorder_traversal(expr):
+            if isinstance(call, _SHARED_CALLS) and len(call.args) == 1:
+                arg = call.args[0]
+                shape = arg.xreplace({s: _FIXED_LEAF for s in arg.free_symbols & fixed})
+                family = families.setdefault((call.func, shape), {})
+                family[call] = min(family.get(call, rank), rank)
+    families = [sorted(f, key=f.__getitem__) for f in families.values() if len(f) > 1]
+    if not families:
+        return stored
+    names = sp.numbered_symbols(f"{prefix}r")
+    mapping = {call: next(names) for calls in families for call in calls}
+    for sym in list(values):
+        values[sym] = values[sym].xreplace(mapping)
+    for calls in families:
+        arg = {}
+        for call in calls:
+            arg[call] = next(names)
+            values[arg[call]] = call.args[0].xreplace(mapping)
+        for k, call in enumerate(calls):
+            earlier = calls[max(0, k - _SHARED_CANDIDATES):k]
+            values[mapping[call]] = _Reuse(arg[call], call.func(arg[call]), *(
+                x for c in earlier for x in (arg[c], mapping[c]))) if earlier else \
+                call.func(arg[call])
+    return [(target, e.xreplace(mapping)) for target, e in stored]
+
+
+_FIXED_LEAF = sp.Symbol("_fixed_leaf", real=True)
 
 
 def _dependency_order(values: dict, roots: Sequence[sp.Expr]) -> list:

@@ -128,3 +128,25 @@ def test_hand_written_rk4_is_the_same_ode():
     for k in range(6):
         scale = max(1.0, float(np.max(np.abs(states[:, k]))))
         assert np.max(np.abs(hand[:, k + 1] - states[:, k])) < 1e-12 * scale, k
+
+
+def test_shared_calls_change_no_bit(monkeypatch):
+    """The tracker's model of the platform has the platform's parameter values: its wheel
+    tanh calls take the platform's values (sk_same), and the results are those of the C
+    generated without sharing, run with whole stages (the loop as it was), bit for bit."""
+    from fmu import build, stage
+    from fmu.compiled import build_library
+    systems = [duct_cleaning("reproduction"),
+               duct_cleaning("reproduction", tracker="observer", motor_lag=True)]
+    lean = _function(FusedModel(systems[0], exposed_inputs=[]).sources()["sk_model.c"],
+                     "derivatives_only")
+    assert lean.count("tanh(") == 8 and lean.count("sk_same(") == 12
+    shared = [CompiledEngine(s).run(0.0, 6.0, 1e-3) for s in systems]
+    monkeypatch.setattr(stage, "_SHARED_CALLS", ())
+    monkeypatch.setattr(stage, "_TEMPLATES", {})
+    for system, result in zip(systems, shared):
+        model = FusedModel(system, exposed_inputs=[])
+        assert "sk_same(" not in model.sources()["sk_model.c"]
+        reference = CompiledEngine(system, lean=False)
+        reference.lib, _ = build_library(model, build.find_compiler())
+        assert_bits(result, reference.run(0.0, 6.0, 1e-3))

@@ -5,7 +5,18 @@
 #define SK_RUNTIME_H
 
 #include <stddef.h>
+#include <string.h>
 #include "sk_model.h"
+
+/* a and b are the same double bit for bit: f(a) is then f(b) (the generated stage shares a
+   costly call between arguments that turn out equal, fmu/stage.py _share_calls) */
+static inline int sk_same(double a, double b)
+{
+    unsigned long long x, y;
+    memcpy(&x, &a, sizeof x);
+    memcpy(&y, &b, sizeof y);
+    return x == y;
+}
 
 /* zero-length arrays are not C: size at least 1 */
 #define SK_DIM(n) ((n) > 0 ? (n) : 1)
