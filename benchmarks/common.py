@@ -10,6 +10,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
+#: recorded by every entry of case 1 (the loop): the platform's states (as outputs) and the
+#: motor torque (algebraic)
+RECORD = ["platform.position", "platform.heading", "platform.v_body", "motor.tau"]
+
 
 def cpu_model() -> str:
     try:

@@ -301,8 +301,7 @@ def _seconds(fn) -> float:
 
 def main(argv=None) -> int:
     from .c_loop import run_c_loop
-    from .common import machine
-    from .loop import RECORD
+    from .common import RECORD, machine
     ap = argparse.ArgumentParser(prog="python -m benchmarks.hand_rk4",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--regenerate", action="store_true", help=f"write {SOURCE.name} again")

@@ -9,10 +9,8 @@ import numpy as np
 from cosim.duct.scenarios import duct_cleaning
 
 from . import peers
-from .common import Figure, best_of, deviation, fmt_time, table, verdict
+from .common import RECORD, Figure, best_of, deviation, fmt_time, table, verdict
 
-#: recorded by every entry: the platform's states (as outputs) and the motor torque (algebraic)
-RECORD = ["platform.position", "platform.heading", "platform.v_body", "motor.tau"]
 #: the hand-written C RK4 of the same ODE (c/duct_rk4.c), the peer at the C limit
 HAND = "hand-written C RK4 (c/duct_rk4.c)"
 STEP = OUTPUT = 1e-3

@@ -330,7 +330,7 @@ class _Reuse(sp.Function):
     whose bi is the same double as a bit for bit (``sk_same``, fmu/runtime/sk_runtime.h)."""
 
     def _ccode(self, printer):
-        a, call, *pairs = (printer._print(x) for x in self.args)
+        a, call, *pairs = (printer.doprint(x) for x in self.args)
         text = f"({call})"
         for b, fb in reversed(list(zip(pairs[::2], pairs[1::2]))):
             text = f"(sk_same({a}, {b}) ? ({fb}) : {text})"
