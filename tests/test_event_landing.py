@@ -62,16 +62,18 @@ def exact(times) -> np.ndarray:
     return np.array(out)
 
 
-def square_system() -> System:
+def square_system(substeps: int = 1) -> System:
     s = System("square")
-    s.add(Square("sq"))
+    s.add(Square("sq"), substeps=substeps)
     return s
 
 
-def error(h, events) -> float:
-    r = square_system().simulate(0.0, 1.0, h, 0.05, ["sq.y"], engine="compiled",
-                                 events=events)
-    assert np.allclose(r["time"], np.linspace(0.0, 1.0, 21), rtol=0, atol=1e-15)
+def error(h, events, substeps: int = 1) -> float:
+    out = max(h, 0.05)  # a multiple of h
+    r = square_system(substeps).simulate(0.0, 1.0, h, out, ["sq.y"], engine="compiled",
+                                         events=events)
+    assert np.allclose(r["time"], np.linspace(0.0, 1.0, round(1 / out) + 1), rtol=0,
+                       atol=1e-15)
     return float(np.max(np.abs(r["sq.y"] - exact(r["time"]))))
 
 
@@ -84,6 +86,14 @@ def test_landing_restores_fourth_order_across_switches():
     # straddling the jumps: first order, far larger
     assert all(f > 100 * g for f, g in zip(fixed, landed)), (fixed, landed)
     assert fixed[0] / fixed[-1] < 8
+
+
+def test_landing_with_substeps_splits_each_piece():
+    # 4 RK4 substeps per 0.2 s step: the pieces between the switches keep substeps of about
+    # 0.05 s, so the error is about that of landing steps of 0.05 s, fourth order
+    errors = [error(h, "land", substeps=4) for h in (0.2, 0.1)]
+    assert 12 < errors[0] / errors[1] < 22, errors  # order 3.6 ... 4.5 (uneven pieces)
+    assert 0.5 < errors[0] / error(0.05, "land") < 2
 
 
 def test_landing_without_events_changes_nothing():
