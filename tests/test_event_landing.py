@@ -114,3 +114,25 @@ def test_events_option_is_checked():
     with pytest.raises(ValueError, match=r"events='land'.*engine='compiled', not of "
                                          r"engine='monolithic'"):
         s.simulate(0.0, 1.0, 0.1, engine="monolithic", events="land")
+
+
+class Stuck(Block):
+    """A wrong declaration: the next event is always 0.5 s, also after 0.5 s."""
+
+    def declare(self, eq):
+        x = eq.state("x", 1, "1", start=0.0)
+        eq.der(x, 1.0)
+        eq.output("y", x)
+        eq.next_event(0.5 + 0 * eq.time)
+
+
+def test_a_next_event_not_after_the_time_is_an_error_with_the_results_so_far():
+    from cosim.results import SimulationError
+    s = System("stuck")
+    s.add(Stuck("b"))
+    with pytest.raises(SimulationError, match=r"stuck \(compiled\): the blocks' next time "
+                                              r"event after t = 0\.5\d* s is 0\.5 s, not "
+                                              r"after it") as info:
+        s.simulate(0.0, 1.0, 0.1, engine="compiled", events="land")
+    assert len(info.value.result) == 6  # 0 ... 0.5 s: the step after 0.5 s asks again
+    assert s.simulate(0.0, 1.0, 0.1, engine="compiled")["b.y"][-1] == pytest.approx(1.0)

@@ -191,6 +191,14 @@ static double tick_time(sk_tick tick, sk_tick D)
    sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
    leave the outputs stale. */
 #if SK_NFMU == 0
+static int bad_event(SkModel *m, double t, double te)
+{
+    snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
+             "s, not after it (eq.next_event must be strictly after the time it is asked at)",
+             t, te);
+    return SK_ERROR;
+}
+
 static int advance_landing(SkModel *m, double t, double h, int substeps, double t_end,
                            int mode, double *te_cache)
 {
@@ -200,14 +208,20 @@ static int advance_landing(SkModel *m, double t, double h, int substeps, double 
     while (1) {
         double te, end;
         int n;
-        if (!(*te_cache > cur - gap)) /* the cached event is behind: look the next one up */
-            *te_cache = sk_next_event(cur - gap, m->P);
+        if (!(*te_cache > cur - gap)) { /* the cached event is behind: the next one */
+            double after = cur - gap;
+            *te_cache = sk_next_event(after, m->P);
+            if (!(*te_cache > after)) /* NaN, or not after: a wrong declaration */
+                return bad_event(m, after, *te_cache);
+        }
         te = *te_cache;
         if (te - gap >= t_end) /* no event in reach: the rest of the step in one piece */
             return sk_advance_mode(m, cur, t_end - cur, substeps, t_end, mode);
         end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
         if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
             *te_cache = sk_next_event(te, m->P);
+            if (!(*te_cache > te))
+                return bad_event(m, te, *te_cache);
             continue;
         }
         n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
