@@ -135,7 +135,8 @@ if variant == "zero-copy":
         eng.load_values(h)
         a = (ctypes.c_int * len(arrays))(*arrays); i = (ctypes.c_int * len(indices))(*indices)
         st = eng.lib.sk_engine_run(h, tick_words(clock), clock.n_steps, clock.output_every,
-                                   int(eng.substeps), int(eng.lean), 0, len(names), a, i,
+                                   int(eng.substeps), int(eng.lean), 0, 0, 1.0, 1.0,
+                                   len(names), a, i,
                                    res.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cap,
                                    ctypes.byref(rows), ctypes.byref(fail_t), FLUSH())
         eng.lib.sk_engine_free(h)

@@ -19,7 +19,8 @@ the 10 ms output points. Peers, each on the same generated block functions
 restarted at the switching instants (switch-aware), SUNDIALS CVODE (BDF, as bundled by fmpy:
 ``fmpy.simulate_fmu(solver='CVode')`` on the exported model-exchange FMU); ours: the compiled
 engine and the Python engines at several fixed RK4 steps, and the compiled engine with its
-steps landing on the switching instants (``events='land'``). For every error level 1e-4 ... 1e-8 m
+steps landing on the switching instants (``events='land'``), with RK4 or with Dormand-Prince
+5(4) under error control (``solver='dopri5'``, rtol 1e-4 ... 1e-11, atol = rtol / 1000). For every error level 1e-4 ... 1e-8 m
 the table gives the fastest configuration of each entry reaching it.
 """
 from __future__ import annotations
@@ -43,6 +44,8 @@ LEVELS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 POSITION = "platform.z"  # the tracked point (X, Y) [m]
 #: the compiled engine with its steps split at the brush's switching instants
 LANDING = "compiled engine, events='land' (RK4)"
+#: the compiled engine with Dormand-Prince 5(4), error control, landing on the switches
+DOPRI5 = "compiled engine, DOPRI5, events='land'"
 REF_RTOL, REF_ATOL = 1e-13, 1e-15
 GAP = 1e-12  # [s] kept clear of each switching instant by the pieces (see scipy_run)
 
@@ -215,9 +218,10 @@ def configurations(stop, quick, skip=()):
     rtols = [1e-6] if quick else [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
     out = []
 
-    def engine(name, h, events=None):
+    def engine(name, h, events=None, solver=None):
         def run():
-            r = system.simulate(0.0, stop, h, OUTPUT, [POSITION], engine=name, events=events)
+            r = system.simulate(0.0, stop, h, OUTPUT, [POSITION], engine=name, events=events,
+                                solver=solver)
             return _engine_positions(r)
         return run
 
@@ -225,6 +229,9 @@ def configurations(stop, quick, skip=()):
         out.append(("compiled engine (RK4)", f"h = {h * 1e3:g} ms", engine("compiled", h), 5))
     for h in steps:
         out.append((LANDING, f"h = {h * 1e3:g} ms", engine("compiled", h, "land"), 5))
+    for rtol in rtols:  # macro steps of the output interval, the steps are the solver's
+        out.append((DOPRI5, f"rtol {rtol:g}", engine("compiled", OUTPUT, "land", {
+            "method": "dopri5", "rtol": rtol, "atol": rtol * 1e-3}), 5))
     for name, label in (("monolithic", "python monolithic (RK4)"),
                         ("cosim", "python co-simulation (RK4)")):
         if any(s in label.lower() for s in skip):

@@ -274,7 +274,7 @@ class System:
     def simulate(self, start_time=0.0, stop_time=1.0, step=1e-3, output_interval=None,
                  record=None, engine="cosim", order="gauss-seidel", algebraic_loops="error",
                  loop_tolerance=1e-10, loop_max_iterations=100, stream_to=None, progress=None,
-                 events=None):
+                 events=None, solver=None):
         """Run the system; returns a structured array (fields 'time', then 'component.port').
 
         engine: 'cosim' (each component steps on its own, inputs held over the macro step),
@@ -289,17 +289,19 @@ class System:
         ``progress``: None or a callable ``progress(t)`` told the simulated time t [s] as the
         run advances (e.g. a :class:`cosim.progress.RunProgress`).
         ``events``: None, or ``'land'`` (engine='compiled' only): the steps are split at the
-        blocks' declared time events, so that RK4 keeps its order across the switches
-        (:class:`fmu.compiled.CompiledEngine`).
+        blocks' declared time events, so that RK4 keeps its order across the switches.
+        ``solver`` (engine='compiled' only): None (fixed-step RK4), ``'dopri5'`` or
+        ``{'method': 'dopri5', 'rtol': ..., 'atol': ...}``: Dormand-Prince 5(4) with error
+        control within each step (:class:`fmu.compiled.CompiledEngine`).
         """
         options = {} if stream_to is None else {"stream_to": check_stream_path(stream_to)}
-        if events is not None and engine != "compiled":
-            raise ValueError(f"{self.name}: events={events!r} (steps landing on time events) "
-                             f"is an option of engine='compiled', not of engine={engine!r}")
+        compiled = {k: v for k, v in (("events", events), ("solver", solver)) if v is not None}
+        if compiled and engine != "compiled":
+            raise ValueError(f"{self.name}: {', '.join(f'{k}={v!r}' for k, v in compiled.items())}"
+                             f": an option of engine='compiled', not of engine={engine!r}")
         runner = make_engine(self, engine, order=order, algebraic_loops=algebraic_loops,
                              loop_tolerance=loop_tolerance,
-                             loop_max_iterations=loop_max_iterations,
-                             **({} if events is None else {"events": events}))
+                             loop_max_iterations=loop_max_iterations, **compiled)
         return runner.run(start_time, stop_time, step, output_interval, record,
                           progress=progress, **options)
 

@@ -22,6 +22,7 @@ import ctypes
 import hashlib
 import json
 import logging
+import math
 import os
 import shutil
 import sys
@@ -150,7 +151,9 @@ def _declare(lib):
     lib.sk_engine_message.argtypes = [P]
     lib.sk_engine_message.restype = ctypes.c_char_p
     lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
-    lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, I, I, ip, ip, dp, LL, llp, dp, FLUSH]
+    D = ctypes.c_double
+    lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, I, I, D, D, I, ip, ip, dp, LL, llp, dp,
+                                  FLUSH]
     lib.sk_engine_run.restype = I
     lib.sk_engine_tick_bits.restype = I
     lib.sk_engine_nest_open.argtypes = [P, ctypes.c_char_p, I]
@@ -265,16 +268,25 @@ class CompiledEngine(Engine):
     step is split at the blocks' declared time events (``eq.next_event``, e.g. the brush's
     contact changes), so that no RK4 stage straddles a switch (RK4's order is kept across
     them); one short step of 2e-12 s or so crosses each instant. The output points stay
-    those of the clock."""
+    those of the clock.
+
+    ``solver``: None or ``'rk4'`` (default), fixed-step RK4; ``'dopri5'`` or a dict
+    ``{'method': 'dopri5', 'rtol': 1e-6, 'atol': 1e-9}`` (these defaults): each macro step
+    is integrated by Dormand-Prince 5(4) with error control (the local error of the
+    embedded 4th-order solution within atol + rtol |x|, RMS over the states; the step tried
+    next is carried across macro steps), the macro step being the longest step and the
+    communication grid; with ``events='land'`` it restarts at each time event."""
 
     name = "compiled"
     EVENTS = (None, "land")
+    SOLVER_DEFAULTS = {"method": "rk4", "rtol": 1e-6, "atol": 1e-9}
 
     def __init__(self, system, substeps=None, compiler=None, lean=True, events=None,
-                 **kwargs):
+                 solver=None, **kwargs):
         if events not in self.EVENTS:
             raise ValueError(f"{system.name}: events must be None or 'land' (steps landing on "
                              f"the blocks' time events), got {events!r}")
+        self.solver = self._solver(system.name, solver)
         if kwargs.get("algebraic_loops") == "iterate":
             raise ValueError(f"{system.name}: the compiled engine does not iterate algebraic "
                              f"loops; use engine='monolithic' or engine='cosim'")
@@ -284,8 +296,9 @@ class CompiledEngine(Engine):
             check_substeps(substeps, f"{system.name} (compiled engine)")
         nested = [self.components[c] for c, lay in self.plan.layouts.items()
                   if not lay.native and nesting.is_fmu(self.components[c])]
-        if nested and events is not None:
-            raise ValueError(f"{system.name}: events={events!r} needs a system of native blocks "
+        if nested and (events is not None or self.solver["method"] != "rk4"):
+            raise ValueError(f"{system.name}: events={events!r}, solver "
+                             f"{self.solver['method']!r}: these need a system of native blocks "
                              f"only; it nests FMUs ({', '.join(c.name for c in nested)})")
         if nested and self.order != "gauss-seidel":
             raise ValueError(f"{system.name}: the compiled engine runs a system with FMUs "
@@ -302,6 +315,26 @@ class CompiledEngine(Engine):
         self.lib = self.compiled.lib
         if nested:
             self.substeps = 1  # each native block takes its own substeps (in the generated C)
+
+    @classmethod
+    def _solver(cls, name: str, solver) -> dict:
+        """The solver option checked: {'method', 'rtol', 'atol'}."""
+        if solver is None or isinstance(solver, str):
+            solver = {"method": solver or "rk4"}
+        if not isinstance(solver, dict) or set(solver) - set(cls.SOLVER_DEFAULTS):
+            raise ValueError(f"{name}: solver must be 'rk4', 'dopri5' or a dict with keys "
+                             f"method, rtol, atol; got {solver!r}")
+        out = dict(cls.SOLVER_DEFAULTS, **solver)
+        if out["method"] not in ("rk4", "dopri5"):
+            raise ValueError(f"{name}: solver method must be 'rk4' or 'dopri5', got "
+                             f"{out['method']!r}")
+        for key in ("rtol", "atol"):
+            v = out[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                    not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: solver {key} must be a positive number, got {v!r}")
+            out[key] = float(v)
+        return out
 
     def record_plan(self, record):
         """(names, array codes, indices) of the recorded columns, named as the Python engines."""
@@ -384,8 +417,9 @@ class CompiledEngine(Engine):
                                                     clock.stop) if rows.value else None, progress)
             status = self.lib.sk_engine_run(
                 handle, tick_words(clock), clock.n_steps, clock.output_every,
-                int(self.substeps), int(self.lean), int(self.events == "land"), len(names),
-                a, i,
+                int(self.substeps), int(self.lean), int(self.events == "land"),
+                int(self.solver["method"] == "dopri5"), self.solver["rtol"],
+                self.solver["atol"], len(names), a, i,
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
                 ctypes.byref(rows), ctypes.byref(fail_t), flush)
             stop_watch()  # the call returns a status, it does not raise
@@ -468,10 +502,11 @@ def make_compiled_engine(system, **kwargs) -> Engine:
     compiler is available. kwargs: those of :class:`cosim.engines.MonolithicEngine`, plus
     ``compiler`` (path of a C compiler)."""
     compiler = kwargs.pop("compiler", None) or build.find_compiler()
-    if compiler is None and kwargs.get("events") is not None:
-        raise ValueError(f"{system.name}: events={kwargs['events']!r} is an option of the "
-                         f"compiled engine, which needs a C compiler (none found: set CC or "
-                         f"install gcc/clang)")
+    for option in ("events", "solver"):
+        if compiler is None and kwargs.get(option) is not None:
+            raise ValueError(f"{system.name}: {option}={kwargs[option]!r} is an option of the "
+                             f"compiled engine, which needs a C compiler (none found: set CC "
+                             f"or install gcc/clang)")
     if compiler is None:
         log.warning("%s: no C compiler found (set CC or install gcc/clang); the 'compiled' "
                     "engine falls back to the Python monolithic engine", system.name)

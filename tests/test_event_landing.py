@@ -1,6 +1,7 @@
 """Steps landing on time events in the compiled engine (issue 19, item 2):
 ``System.simulate(engine='compiled', events='land')`` splits each RK4 step at the blocks'
-declared time events (``eq.next_event``).
+declared time events (``eq.next_event``); ``solver='dopri5'``, Dormand-Prince 5(4) with error
+control (checked against the exact solutions of x' = -x + 1 and of the square wave below).
 
 Reference: the exact solution of x' = -x + s(t), s a square wave switching at instants off
 the step grid (piecewise exponential): with the steps landing on the switches RK4 is fourth
@@ -111,7 +112,7 @@ def test_events_option_is_checked():
     s = square_system()
     with pytest.raises(ValueError, match=r"square: events must be None or 'land'.*'always'"):
         s.simulate(0.0, 1.0, 0.1, engine="compiled", events="always")
-    with pytest.raises(ValueError, match=r"events='land'.*engine='compiled', not of "
+    with pytest.raises(ValueError, match=r"events='land': an option of engine='compiled', not of "
                                          r"engine='monolithic'"):
         s.simulate(0.0, 1.0, 0.1, engine="monolithic", events="land")
 
@@ -136,3 +137,70 @@ def test_a_next_event_not_after_the_time_is_an_error_with_the_results_so_far():
         s.simulate(0.0, 1.0, 0.1, engine="compiled", events="land")
     assert len(info.value.result) == 6  # 0 ... 0.5 s: the step after 0.5 s asks again
     assert s.simulate(0.0, 1.0, 0.1, engine="compiled")["b.y"][-1] == pytest.approx(1.0)
+
+
+# ---- Dormand-Prince 5(4) with error control (solver='dopri5') ------------------------------
+
+def dopri5_error(rtol, events, system=None) -> float:
+    r = (system or square_system()).simulate(
+        0.0, 1.0, 0.05, 0.05, ["sq.y"], engine="compiled", events=events,
+        solver={"method": "dopri5", "rtol": rtol, "atol": rtol * 1e-3})
+    return float(np.max(np.abs(r["sq.y"] - exact(r["time"]))))
+
+
+class Decay(Block):
+    """x' = -x + 1, x(0) = 0: x = 1 - e^-t, smooth."""
+
+    def declare(self, eq):
+        x = eq.state("x", 1, "1", start=0.0)
+        eq.der(x, -x + 1)
+        eq.output("y", x)
+
+
+def test_dopri5_error_follows_the_tolerance():
+    s = System("decay")
+    s.add(Decay("d"))
+    errors = []
+    for rtol in (1e-4, 1e-7, 1e-10):
+        r = s.simulate(0.0, 5.0, 0.5, 0.5, ["d.y"], engine="compiled",
+                       solver={"method": "dopri5", "rtol": rtol, "atol": rtol * 1e-3})
+        errors.append(float(np.max(np.abs(r["d.y"] - (1 - np.exp(-r["time"]))))))
+        assert errors[-1] < 10 * rtol  # local control: the global error near the tolerance
+    assert errors[0] > 100 * errors[1] > 1e4 * errors[2] > 0  # it follows rtol down
+    # the 0.5 s macro steps are not the steps: RK4 at 0.5 s is 1e-4 off
+    rk4 = s.simulate(0.0, 5.0, 0.5, 0.5, ["d.y"], engine="compiled")
+    assert np.max(np.abs(rk4["d.y"] - (1 - np.exp(-rk4["time"])))) > 1e-5
+
+
+def test_dopri5_with_landing_across_the_switches():
+    # error control alone shortens the steps at each jump (error near the tolerance); with the
+    # steps landing on the switches the pieces are smooth and the error far below it
+    for rtol in (1e-5, 1e-8):
+        landed, plain = dopri5_error(rtol, "land"), dopri5_error(rtol, None)
+        assert landed < rtol / 100 and plain > 10 * landed, (rtol, landed, plain)
+
+
+def test_dopri5_at_a_blow_up_stops_with_the_rows():
+    from cosim.results import SimulationError
+    from helpers import Blowup
+    s = System("blowup")
+    s.add(Blowup("b"))  # x = 1 / (1 - t): the error control shortens the steps towards t = 1
+    with pytest.raises(SimulationError, match=r"blowup \(compiled\): the Dormand-Prince step "
+                                              r"fell to .* s at t = 1\.0000\d* s") as info:
+        s.simulate(0, 2, 1e-2, engine="compiled", solver="dopri5")
+    r = info.value.result
+    assert 0.98 < r["time"][-1] <= 1.0 and info.value.time == pytest.approx(1.0, abs=0.011)
+    early = r["time"] < 0.9
+    assert np.max(np.abs(r["b.y"][early] * (1 - r["time"][early]) - 1)) < 1e-4
+
+
+def test_solver_option_is_checked():
+    s = square_system()
+    for bad, text in (("rk5", r"solver method must be 'rk4' or 'dopri5', got 'rk5'"),
+                      ({"method": "dopri5", "rtol": 0.0}, r"solver rtol must be a positive"),
+                      ({"method": "dopri5", "tol": 1e-6}, r"solver must be 'rk4', 'dopri5' or "
+                                                          r"a dict")):
+        with pytest.raises(ValueError, match=r"square: " + text):
+            s.simulate(0.0, 1.0, 0.1, engine="compiled", solver=bad)
+    with pytest.raises(ValueError, match=r"solver='dopri5': an option of engine='compiled'"):
+        s.simulate(0.0, 1.0, 0.1, engine="cosim", solver="dopri5")

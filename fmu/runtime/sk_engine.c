@@ -190,7 +190,22 @@ static double tick_time(sk_tick tick, sk_tick D)
    ahead of t - gap: events depend on time and fixed parameters only). `mode` as
    sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
    leave the outputs stale. */
+/* how a run integrates: fixed-step RK4 (`substeps` per macro step) or Dormand-Prince 5(4)
+   with error control (rtol, atol; h_next: the step to try next, carried across calls) */
+typedef struct {
+    int dopri5;
+    double rtol, atol, h_next;
+} Solver;
+
 #if SK_NFMU == 0
+/* [a, b] by the run's solver; n: RK4 substeps */
+static int integrate(SkModel *m, Solver *s, double a, double b, int n, int mode)
+{
+    if (s->dopri5)
+        return sk_dopri5(m, a, b, s->rtol, s->atol, &s->h_next, mode);
+    return sk_advance_mode(m, a, b - a, n, b, mode);
+}
+
 static int bad_event(SkModel *m, double t, double te)
 {
     snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
@@ -199,8 +214,8 @@ static int bad_event(SkModel *m, double t, double te)
     return SK_ERROR;
 }
 
-static int advance_landing(SkModel *m, double t, double h, int substeps, double t_end,
-                           int mode, double *te_cache)
+static int advance_landing(SkModel *m, Solver *solver, double t, double h, int substeps,
+                           double t_end, int mode, double *te_cache)
 {
     const double gap = 1e-12 + 256.0 * DBL_EPSILON * fabs(t_end);
     double cur = t;
@@ -215,8 +230,10 @@ static int advance_landing(SkModel *m, double t, double h, int substeps, double 
                 return bad_event(m, after, *te_cache);
         }
         te = *te_cache;
-        if (te - gap >= t_end) /* no event in reach: the rest of the step in one piece */
-            return sk_advance_mode(m, cur, t_end - cur, substeps, t_end, mode);
+        if (te - gap >= t_end) { /* no event in reach: the rest of the step in one piece */
+            n = (int)ceil(substeps * ((t_end - cur) / h) - 1e-9);
+            return integrate(m, solver, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
+        }
         end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
         if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
             *te_cache = sk_next_event(te, m->P);
@@ -225,8 +242,8 @@ static int advance_landing(SkModel *m, double t, double h, int substeps, double 
             continue;
         }
         n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
-        status = sk_advance_mode(m, cur, end - cur, n < 1 ? 1 : n, end,
-                                 end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        status = integrate(m, solver, cur, end, n < 1 ? 1 : n,
+                           end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
         if (status != SK_OK || end == t_end)
             return status;
         cur = end;
@@ -244,7 +261,8 @@ static int advance_landing(SkModel *m, double t, double h, int substeps, double 
    states and recorded values bit for bit; an output that feeds no derivative is checked for
    non-finite values at the output points); 0: the whole stage at every RK4 stage and every
    step (the reference the tests compare with). `land` nonzero: the steps are split at the
-   blocks' time events (advance_landing). */
+   blocks' time events (advance_landing). `dopri5` nonzero: each macro step is integrated by
+   Dormand-Prince 5(4) with error control (rtol, atol; sk_dopri5) instead of RK4. */
 /* `flush` (may be NULL): called with the number of rows in `out` when it is full; it takes
    them (a streaming writer: cosim.results.ResultWriter) and returns 0, and recording starts
    again at the top of `out`; nonzero stops the run (SK_ERROR). Without it a full buffer is
@@ -253,7 +271,7 @@ typedef int (*sk_flush_fn)(long long rows);
 
 SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_steps,
                                 long long output_every, int substeps, int lean, int land,
-                                int n_rec,
+                                int dopri5, double rtol, double atol, int n_rec,
                                 const int *rec_array, const int *rec_index, double *out,
                                 long long capacity, long long *rows, double *fail_step_time,
                                 sk_flush_fn flush)
@@ -263,6 +281,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     const double h_full = tick_time(step, D);
     sk_tick tick = start;
     double t = tick_time(start, D), t_next, te_cache = -HUGE_VAL;
+    Solver solver;
     long long k;
     int status;
     *rows = 0;
@@ -277,6 +296,10 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
                  "steps, %lld steps", substeps, output_every, n_steps);
         return SK_ERROR;
     }
+    solver.dopri5 = dopri5;
+    solver.rtol = rtol;
+    solver.atol = atol;
+    solver.h_next = 0.0;
     sk_start(m->P, m->X, m->U);
 #if SK_NFMU > 0
     status = sk_nest_begin(m, t); /* start values, setupExperiment, initialization mode */
@@ -298,10 +321,13 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         const int mode = !lean ? 0 : output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY;
 #if SK_NFMU == 0
         if (land)
-            status = advance_landing(m, t, h, substeps, t_next, mode, &te_cache);
+            status = advance_landing(m, &solver, t, h, substeps, t_next, mode, &te_cache);
+        else if (dopri5)
+            status = sk_dopri5(m, t, t_next, rtol, atol, &solver.h_next, mode);
         else
 #else
-        (void)land; (void)te_cache; /* the Python side refuses land with nested FMUs */
+        (void)land; (void)te_cache; /* the Python side refuses land and dopri5 with nested */
+        (void)solver;               /* FMUs */
 #endif
             status = sk_advance_mode(m, t, h, substeps, t_next, mode);
         if (status != SK_OK)

@@ -306,6 +306,122 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
     m->dirty = 1;
     return sk_refresh(m);
 }
+
+/* Dormand-Prince 5(4) from t to t_end with error control (the local error of the 4th-order
+   embedded solution within atol + rtol |x| per state, RMS over the states) and the 5th-order
+   solution kept; *h_next: the step to try first (<= 0: chosen here), on return the step to
+   try next. The last step ends at t_end exactly. The last stage is the derivative at the new
+   state (first same as last), so a step costs six derivative evaluations. `mode` as
+   sk_advance_mode (its stages are always the derivatives alone). */
+int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
+              int mode)
+{
+    static const double a21 = 1.0 / 5, a31 = 3.0 / 40, a32 = 9.0 / 40, a41 = 44.0 / 45,
+        a42 = -56.0 / 15, a43 = 32.0 / 9, a51 = 19372.0 / 6561, a52 = -25360.0 / 2187,
+        a53 = 64448.0 / 6561, a54 = -212.0 / 729, a61 = 9017.0 / 3168, a62 = -355.0 / 33,
+        a63 = 46732.0 / 5247, a64 = 49.0 / 176, a65 = -5103.0 / 18656, b1 = 35.0 / 384,
+        b3 = 500.0 / 1113, b4 = 125.0 / 192, b5 = -2187.0 / 6784, b6 = 11.0 / 84,
+        e1 = 71.0 / 57600, e3 = -71.0 / 16695, e4 = 71.0 / 1920, e5 = -17253.0 / 339200,
+        e6 = 22.0 / 525, e7 = -1.0 / 40;
+    double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *k5 = m->k5,
+        *k6 = m->k6, *k7 = m->k7, *xs = m->xs, *x5 = m->x5;
+    double h = *h_next;
+    int i, status;
+    if (!(rtol > 0.0) || !(atol > 0.0)) {
+        snprintf(m->msg, sizeof m->msg, "tolerances rtol = %g, atol = %g must be > 0", rtol,
+                 atol);
+        return SK_ERROR;
+    }
+    if (SK_NX > 0 && t_end > t) {
+        if (!(t == m->time && m->dirty == SK_DIRTY_OUTPUTS)) {
+            status = t == m->time ? sk_refresh(m) : derivatives_at(m, t, X, m->DX);
+            if (status != SK_OK) return status;
+        }
+        memcpy(k1, m->DX, sizeof(double) * SK_NX);
+        if (!(h > 0.0)) { /* a first step of 1 % of x / x' in the scaled norm (Hairer) */
+            double d0 = 0.0, d1 = 0.0;
+            for (i = 0; i < SK_NX; i++) {
+                double sc = atol + rtol * fabs(X[i]);
+                d0 += (X[i] / sc) * (X[i] / sc);
+                d1 += (k1[i] / sc) * (k1[i] / sc);
+            }
+            h = (d0 > 1e-10 && d1 > 1e-10) ? 0.01 * sqrt(d0 / d1) : 1e-6;
+        }
+        while (t < t_end) {
+            double err = 0.0, hh = h, t1, fac;
+            int last = 0;
+            if (t + hh >= t_end || t + 1.01 * hh >= t_end) { /* no sliver left at the end */
+                hh = t_end - t;
+                last = 1;
+            }
+            if (!(hh > 64.0 * DBL_EPSILON * fabs(t))) {
+                snprintf(m->msg, sizeof m->msg, "the Dormand-Prince step fell to %g s at "
+                         "t = %.9g s (rtol %g, atol %g)", hh, t, rtol, atol);
+                return SK_ERROR;
+            }
+            t1 = last ? t_end : t + hh;
+            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + hh * (a21 * k1[i]);
+            if (derivatives_at(m, t + hh / 5, xs, k2)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + hh * (a31 * k1[i] + a32 * k2[i]);
+            if (derivatives_at(m, t + 3 * hh / 10, xs, k3)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++)
+                xs[i] = X[i] + hh * (a41 * k1[i] + a42 * k2[i] + a43 * k3[i]);
+            if (derivatives_at(m, t + 4 * hh / 5, xs, k4)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++)
+                xs[i] = X[i] + hh * (a51 * k1[i] + a52 * k2[i] + a53 * k3[i] + a54 * k4[i]);
+            if (derivatives_at(m, t + 8 * hh / 9, xs, k5)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++)
+                xs[i] = X[i] + hh * (a61 * k1[i] + a62 * k2[i] + a63 * k3[i] + a64 * k4[i] +
+                                     a65 * k5[i]);
+            if (derivatives_at(m, t1, xs, k6)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++)
+                x5[i] = X[i] + hh * (b1 * k1[i] + b3 * k3[i] + b4 * k4[i] + b5 * k5[i] +
+                                     b6 * k6[i]);
+            if (derivatives_at(m, t1, x5, k7)) return SK_NONFINITE;
+            for (i = 0; i < SK_NX; i++) {
+                double e = hh * (e1 * k1[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] +
+                                 e6 * k6[i] + e7 * k7[i]);
+                double sc = atol + rtol * fmax(fabs(X[i]), fabs(x5[i]));
+                err += (e / sc) * (e / sc);
+            }
+            err = sqrt(err / SK_NX);
+            if (!isfinite(err)) {
+                err = 1e10; /* a state overflowed: a much shorter step */
+            }
+            fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 10.0;
+            if (err <= 1.0) {
+                memcpy(X, x5, sizeof(double) * SK_NX);
+                memcpy(k1, k7, sizeof(double) * SK_NX); /* first same as last */
+                t = t1;
+                if (!last || hh >= h) /* the shortened last step says nothing of h */
+                    h = hh * (fac > 10.0 ? 10.0 : fac < 0.2 ? 0.2 : fac);
+            } else {
+                h = hh * (fac < 0.2 ? 0.2 : fac > 1.0 ? 1.0 : fac);
+            }
+        }
+        *h_next = h;
+        memcpy(m->DX, k1, sizeof(double) * SK_NX);
+        for (i = 0; i < SK_NX; i++) {
+            if (!isfinite(X[i])) {
+                m->fail_kind = SK_FAIL_STATE;
+                m->fail_index = i;
+                m->fail_time = t_end;
+                m->fail_value = X[i];
+                snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s",
+                         sk_var_name[sk_x_vr[i]], X[i], t_end);
+                return SK_NONFINITE;
+            }
+        }
+        if (mode & SK_STATES_ONLY) { /* DX is the derivative at (t_end, X): the last stage */
+            m->time = t_end;
+            m->dirty = SK_DIRTY_OUTPUTS;
+            return SK_OK;
+        }
+    }
+    m->time = t_end;
+    m->dirty = 1;
+    return sk_refresh(m);
+}
 #endif
 
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)

@@ -80,6 +80,8 @@ typedef struct {
     /* RK4 work */
     double k1[SK_DIM(SK_NX)], k2[SK_DIM(SK_NX)], k3[SK_DIM(SK_NX)], k4[SK_DIM(SK_NX)];
     double xs[SK_DIM(SK_NX)];
+    /* Dormand-Prince 5(4) work (sk_dopri5): three more stages and the new state */
+    double k5[SK_DIM(SK_NX)], k6[SK_DIM(SK_NX)], k7[SK_DIM(SK_NX)], x5[SK_DIM(SK_NX)];
     /* failure report */
     int fail_kind, fail_index;
     double fail_time, fail_value;
@@ -133,6 +135,8 @@ int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
+int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
+              int mode);
 int sk_substeps(SkModel *m, double t, double h, int *n);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
 int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params);
