@@ -384,7 +384,7 @@ int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, doub
                 double sc = atol + rtol * fmax(fabs(X[i]), fabs(x5[i]));
                 err += (e / sc) * (e / sc);
             }
-            err = sqrt(err / SK_NX);
+            err = sqrt(err / SK_DIM(SK_NX)); /* SK_NX > 0 here; SK_DIM: no 0 to divide by */
             if (!isfinite(err)) {
                 err = 1e10; /* a state overflowed: a much shorter step */
             }
