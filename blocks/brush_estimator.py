@@ -75,12 +75,15 @@ class BrushLoadEstimator(Block):
     model including this estimate still lacks, e.g. the estimate r of a
     :class:`~blocks.observer.LoadObserver` fed dFz_hat, dFy_hat (load_model = 1), which
     follows a_c* phi - a_c phi through a first-order lag. The active case's magnitude moves by
-    the least-squares fit of the residual on its regressor,
+    the least-squares fit on its regressor of the residual less a bias b [N] (state, output
+    ``bias_estimate``), the residual's part that is not the brush's (a plant off its model
+    adds a nearly constant generalized load the fit would otherwise put into a):
 
-        da_c/dt = lambda (phi . residual) / (phi . phi),
+        da_c/dt = lambda (phi . (r - b)) / (phi . phi),    db/dt = mu (r - b),
 
-    a first-order convergence at rate ``rate`` = lambda [1/s] while the case is active; the
-    other magnitude holds. Until the arm first reaches the top (t < period/2 on the left wall)
+    ``rate`` = lambda, ``bias_rate`` = mu [1/s] (mu = 0: no bias estimate); the other magnitude
+    holds. With phi's direction fixed a and b trade along it (a zero pole); the regressor's
+    direction changing between the contact cases makes both converge (the page's analysis). Until the arm first reaches the top (t < period/2 on the left wall)
     a_II moves with a_I: the top's load is predicted from the wall's through the model's mu.
     Projection keeps each magnitude within [0, ``a_max``] (F_s >= 0).
 
@@ -115,6 +118,9 @@ class BrushLoadEstimator(Block):
             eq.constraint(c.check, c.message, c.parameters)
         lam = eq.parameter("rate", 20.0, "1/s", "adaptation rate lambda of the active case's "
                            "magnitude", min=0)
+        mu_b = eq.parameter("bias_rate", 2.0, "1/s", "adaptation rate mu of the bias b, the "
+                            "residual's part not along the regressor (0: no bias estimate)",
+                            min=0)
         a_max = eq.parameter("a_max", 1000.0, "N", "upper bound of the magnitudes "
                              "(projection)", min=0, min_exclusive=True)
         p1, p2 = eq.input("v_body", 2, "m/s", "measured body velocity (p1, p2)",
@@ -124,6 +130,8 @@ class BrushLoadEstimator(Block):
                                       start=0.0))
         x_I, x_II = eq.state("F_s_hat", 2, "N", "brush-force magnitudes (CASE I wall, CASE II "
                              "top)", start=0.0)
+        bias = sp.Matrix(eq.state("bias", 2, "N", "the residual's constant part that is not "
+                                  "the brush's (along p1, p2)", start=0.0))
 
         # the brush's own equations at F_s = 1 N, with this block's beliefs for its geometry
         own = {s.name: s for s in brush.equations.parameter_symbols}
@@ -139,7 +147,11 @@ class BrushLoadEstimator(Block):
 
         phi = (generalized_resistance(P, wheel_forces(P, p1, p2, S_z, S_y))
                - generalized_resistance(P, wheel_forces(P, p1, p2)))
-        step = lam * (phi.T * residual)[0] / ((phi.T * phi)[0] + _NORM_FLOOR)
+        # the magnitudes fit what the bias does not explain; the bias follows what the fit
+        # leaves (docs/tracker-adaptive.md: with the regressor's direction changing between
+        # the contact cases both converge)
+        unexplained = residual - bias
+        step = lam * (phi.T * unexplained)[0] / ((phi.T * phi)[0] + _NORM_FLOOR)
         # which magnitude adapts, as 0/1 factors (conditions on small expressions only:
         # sympy canonicalizes a Piecewise's conditions, which on the regressor takes minutes)
         on_wall = 2 - case
@@ -150,11 +162,13 @@ class BrushLoadEstimator(Block):
         back = [BACK_RATE * (a - x) for a, x in ((a_I, x_I), (a_II, x_II))]
         eq.der([x_I, x_II], [on_wall * step + back[0],
                              (first_half * on_wall + (case - 1)) * step + back[1]])
+        eq.der(list(bias), list(mu_b * unexplained))
         a_c = on_wall * a_I + (case - 1) * a_II
         eq.output("dFz", [a_c * s for s in S_z], "N", "estimated extra normal load per wheel "
                   "(FL, FR, RR, RL)")
         eq.output("dFy", [a_c * s for s in S_y], "N", "estimated extra lateral force per "
                   "wheel (FL, FR, RR, RL), opposing +y")
         eq.output("F_s_estimate", [a_I, a_II], "N", "the magnitudes a (wall, top)")
+        eq.output("bias_estimate", list(bias), "N", "the bias b (along p1, p2)")
         eq.output("contact_case", case, "1", "the contact case the estimate uses: 1 side "
                   "wall, 2 top", variability="discrete")

@@ -25,6 +25,11 @@ from helpers import fmpy_run_of_the_exported_loop_matches_compiled
 TIMES = np.linspace(0.0, 2.0, 401)  # s: two arm sweeps, every contact case and switch
 
 
+def _x(a_wall, a_top, bias=(0.0, 0.0)):
+    """The estimator's state: magnitudes (wall, top), bias (p1, p2) [N]."""
+    return [a_wall, a_top, *bias]
+
+
 def _loads(block, t, x, u):
     y = block.outputs_of(t, x, u)
     return y[block.output_slices["dFz"]], y[block.output_slices["dFy"]]
@@ -42,7 +47,7 @@ def test_estimated_loads_at_the_true_magnitude_are_the_brushs(sensing):
         u = est.input_vector({"v_body": [0.07, 0.0]} if not sensing else {
             "v_body": [0.07, 0.0], "sensed_case": y[brush.output_slices["contact_case"]],
             "sensed_L_x": y[brush.output_slices["L_x"]]})
-        dFz, dFy = _loads(est, t, [37.0, 37.0], u)
+        dFz, dFy = _loads(est, t, _x(37.0, 37.0), u)
         np.testing.assert_allclose(dFz, y[brush.output_slices["dFz"]], rtol=0, atol=1e-12)
         np.testing.assert_allclose(dFy, y[brush.output_slices["dFy"]], rtol=0, atol=1e-12)
 
@@ -51,17 +56,17 @@ def test_each_case_uses_its_own_magnitude_and_a_wrong_duct_moves_the_switch():
     est = BrushLoadEstimator()
     brush = BrushArmLoad(F_s=1.0)
     u = est.input_vector()
-    case = [est.outputs_of(t, [3.0, 5.0], u)[est.output_slices["contact_case"]][0]
+    case = [est.outputs_of(t, _x(3.0, 5.0), u)[est.output_slices["contact_case"]][0]
             for t in TIMES]
     for t, c in zip(TIMES, case):
         scale = 3.0 if c == 1 else 5.0
-        np.testing.assert_allclose(_loads(est, t, [3.0, 5.0], u)[0],
+        np.testing.assert_allclose(_loads(est, t, _x(3.0, 5.0), u)[0],
                                    scale * brush.outputs_of(t, [], [])[brush.output_slices["dFz"]],
                                    atol=1e-12)
     assert set(case) == {1.0, 2.0}
     # a wider believed duct puts the corner lower: the top contact starts earlier
     wide = BrushLoadEstimator(D_X=0.44)
-    first = [next(t for t in TIMES if b.outputs_of(t, [1, 1], u)[
+    first = [next(t for t in TIMES if b.outputs_of(t, _x(1, 1), u)[
         b.output_slices["contact_case"]][0] == 2) for b in (est, wide)]
     assert first[1] < first[0]
 
@@ -82,22 +87,23 @@ def test_estimator_is_finite_with_the_arm_on_the_wall_at_t_0():
     est = BrushLoadEstimator()
     for v in ([0.0, 0.0], [0.01, 0.0]):
         u = est.input_vector({"v_body": v, "residual": [1.0, -2.0]})
-        assert np.all(np.isfinite(est.derivatives(0.0, [10.0, 10.0], u)))
-        assert np.all(np.isfinite(est.outputs_of(0.0, [10.0, 10.0], u)))
+        assert np.all(np.isfinite(est.derivatives(0.0, _x(10.0, 10.0), u)))
+        assert np.all(np.isfinite(est.outputs_of(0.0, _x(10.0, 10.0), u)))
     assert est.feedthrough["dFz"] == set() and est.feedthrough["dFy"] == set()
 
 
-def _constant_load_loop(K, rate, a_true, p=(0.07, 0.002)):
+def _constant_load_loop(K, rate, a_true, p=(0.07, 0.002), bias_rate=0.0):
     """Observer + estimator with the velocity held at p and the torque that holds it against
     the load a_true times the wall shape (the arm frozen on the left wall: period 1e6 s): then
-    the residual along the regressor phi obeys s' = K (a_true - a - s), a' = rate s."""
-    est = BrushLoadEstimator("estimator", period=1e6, rate=rate)
+    the residual r along the regressor phi, r = s phi, and the bias b = beta phi obey
+    s' = K (a_true - a - s), a' = rate (s - beta), beta' = bias_rate (s - beta)."""
+    est = BrushLoadEstimator("estimator", period=1e6, rate=rate, bias_rate=bias_rate)
     obs = LoadObserver("observer", K=K, load_model=1.0, p_hat_1_start=p[0], p_hat_2_start=p[1])
     u0 = obs.input_vector({"v_body": list(p), "tau": [0.0, 0.0]})
     start = np.array(p)
 
     def r_steady(tau, a):  # V'MV p_hat_dot at p_hat = p (r = 0): V'E tau - V'MVdp - V'c_model
-        dFz, dFy = _loads(est, 0.0, [a, a], est.input_vector({"v_body": list(p)}))
+        dFz, dFy = _loads(est, 0.0, _x(a, a), est.input_vector({"v_body": list(p)}))
         u = u0.copy()
         u[obs.input_slices["tau"]] = tau
         u[obs.input_slices["dFz"]], u[obs.input_slices["dFy"]] = dFz, dFy
@@ -122,8 +128,9 @@ def _constant_load_loop(K, rate, a_true, p=(0.07, 0.002)):
 
 
 def test_magnitude_converges_to_a_constant_load_as_the_exact_second_order_response():
-    """a'' + K a' + K lambda a = K lambda a_true, a(0) = a'(0) = 0: the exact solution, to a
-    deviation that falls with the step as RK4's; the residual goes to zero."""
+    """Without the bias (bias_rate 0): a'' + K a' + K lambda a = K lambda a_true, a(0) = a'(0)
+    = 0: the exact solution, to a deviation that falls with the step as RK4's; the residual
+    goes to zero."""
     K, rate, a_true = 100.0, 20.0, 42.0
     s1, s2 = np.roots([1.0, K, K * rate])
     deviations = []
@@ -144,8 +151,77 @@ def test_magnitude_converges_to_a_constant_load_as_the_exact_second_order_respon
     assert np.max(np.abs(r)) < 1e-3 * np.linalg.norm(a_true * phi)
 
 
-def test_projection_keeps_the_magnitude_at_zero_against_a_negative_load():
-    system, _ = _constant_load_loop(100.0, 20.0, -30.0)
+def test_with_a_fixed_regressor_magnitude_and_bias_trade_along_it_as_the_exact_solution():
+    """bias_rate mu > 0, the regressor phi fixed: the linear system of _constant_load_loop's
+    docstring, z = (a, s, beta), exactly; the invariant a - (lambda / mu) beta = 0 holds and a
+    ends at a_true lambda / (lambda + mu), the bias at (a_true - a) phi: with one direction of
+    phi, a bias along it cannot be told from the brush (the zero pole of the page)."""
+    from scipy.linalg import expm
+    K, rate, mu, a_true = 100.0, 20.0, 5.0, 42.0
+    A = np.array([[0.0, rate, -rate], [-K, -K, 0.0], [0.0, mu, -mu]])
+    forcing = np.array([0.0, K * a_true, 0.0])
+    deviations = []
+    for step in (4e-3, 2e-3, 1e-3):
+        system, phi = _constant_load_loop(K, rate, a_true, bias_rate=mu)
+        result = system.simulate(0.0, 2.0, step, output_interval=0.02, engine="monolithic",
+                                 record=["estimator.F_s_estimate", "estimator.bias_estimate"])
+        t = result["time"]
+        # z' = A z + f, z(0) = 0: z(t) = A^-1 (e^{At} - I) f in the augmented form
+        aug = np.zeros((4, 4))
+        aug[:3, :3], aug[:3, 3] = A, forcing
+        exact = np.array([expm(aug * ti)[:3, 3] for ti in t])
+        a = result["estimator.F_s_estimate[1]"]
+        b = np.array([result[f"estimator.bias_estimate[{i}]"] for i in (1, 2)])
+        beta = phi @ b / (phi @ phi)
+        deviations.append(np.max(np.abs(a - exact[:, 0])) + np.max(np.abs(beta - exact[:, 2])))
+        # b stays along phi (the residual has no other component)
+        np.testing.assert_allclose(b, np.outer(phi, beta), atol=1e-9 * a_true)
+        np.testing.assert_allclose(a, rate / mu * beta, atol=1e-9 * a_true)
+    assert deviations[-1] < 1e-5 * a_true
+    assert deviations[1] < deviations[0] / 8 and deviations[2] < deviations[1] / 8
+    assert abs(exact[-1, 0] - a_true * rate / (rate + mu)) < 1e-4 * a_true
+    assert abs(a[-1] - a_true * rate / (rate + mu)) < 1e-4 * a_true
+
+
+def test_exact_plant_bias_decays_at_the_error_models_floquet_rate():
+    """Plant nominal (the estimator's models exact), 50 N: the bias tends to 0 and the
+    magnitudes to the true force; |b| decays at the slowest Floquet exponent of the estimate's
+    linear error model (cosim.duct.adaptive_study.error_model) over one arm period, whose
+    regressor turns between the contact cases (left wall, top, right wall)."""
+    system, res = study.exact_bias_run()
+    est = system.components["estimator"].block
+    t = res["time"]
+    b = observer_study.series(res, "estimator.bias_estimate", 2)
+    a = observer_study.series(res, "estimator.F_s_estimate", 2)
+    one = (t >= 10.0 - 1e-9) & (t < 11.0 - 1e-9)
+    exps = study.floquet_exponents(est, t[one], observer_study.series(
+        res, "platform.v_body", 2)[:, one], a[:, one])
+    assert np.all(exps < 0)
+    measured = study.decay_rate(t, np.linalg.norm(b, axis=0), 5.0, 15.0)
+    assert abs(measured + exps[0]) < 0.01 * abs(exps[0])
+    assert np.abs(b).max() > 0.1  # it moved (the start-up's residual)
+    assert np.abs(b[:, -1]).max() < np.abs(b).max() * np.exp(exps[0] * 15.0)
+    np.testing.assert_allclose(a[:, -1], 50.0, rtol=1e-5)
+
+
+def test_bias_estimate_sees_a_frozen_regressor_only_across_it():
+    """The regressor read back from the block's derivatives (study.regressor) is the brush's
+    phi: a residual along it moves the magnitude, one across it the bias only."""
+    est = BrushLoadEstimator()
+    v = [0.01, 0.0]
+    phi, active = study.regressor(est, 5.0, v, [50.0, 50.0])
+    assert active == 0  # on the left wall at 5 s
+    across = np.array([-phi[1], phi[0]])
+    for r, moves in ((phi, True), (across, False)):
+        d = est.derivatives(5.0, _x(50.0, 50.0), est.input_vector({"v_body": v,
+                                                                  "residual": list(r)}))
+        assert (abs(d[0]) > 1e-3) == moves
+        np.testing.assert_allclose(d[2:], 2.0 * r, rtol=1e-12)
+
+
+@pytest.mark.parametrize("bias_rate", [0.0, 2.0])
+def test_projection_keeps_the_magnitude_at_zero_against_a_negative_load(bias_rate):
+    system, _ = _constant_load_loop(100.0, 20.0, -30.0, bias_rate=bias_rate)
     result = system.simulate(0.0, 1.0, 1e-3, output_interval=0.01, engine="monolithic",
                              record=["estimator.F_s_estimate"])
     a = result["estimator.F_s_estimate[1]"]
@@ -153,15 +229,18 @@ def test_projection_keeps_the_magnitude_at_zero_against_a_negative_load():
 
 
 @pytest.mark.slow  # about a minute: the Jacobians of the whole adaptive loop
-def test_linearized_exact_loop_has_the_designed_the_observers_and_the_adaptations_poles():
-    """Exact model, no load: (s^3 + 4 s^2 + 28 s + 75)^2, (s + K)^3, s^2 + K s + K lambda and
-    the held magnitude's 0."""
+@pytest.mark.parametrize("mu", [0.0, 3.0])
+def test_linearized_exact_loop_has_the_designed_the_observers_and_the_adaptations_poles(mu):
+    """Exact model, no load: (s^3 + 4 s^2 + 28 s + 75)^2, (s + K)^3, the held magnitude's 0;
+    without the bias (mu = 0) s^2 + K s + K lambda (and 0 for the bias states); with it
+    s (s^2 + (K + mu) s + K (lambda + mu)) and -mu."""
     K, rate = 80.0, 12.0
     loop = duct_cleaning("exact", F_s=0.0, load_model=0.0, tracker="adaptive",
-                         observer={"K": K}, estimator={"rate": rate})
+                         observer={"K": K}, estimator={"rate": rate, "bias_rate": mu})
     lin = loop.linearize(straight_line_point(loop, 5.0), outputs=["tracker.error"])
     designed = np.roots([1, 4, 28, 75])
-    expected = np.concatenate([designed, designed, [-K] * 3, np.roots([1, K, K * rate]), [0]])
+    expected = np.concatenate([designed, designed, [-K] * 3,
+                               np.roots([1, K + mu, K * (rate + mu)]), [0, 0, -mu]])
     assert observer_study.pole_distance(np.linalg.eigvals(lin.A), expected) < 1e-6
 
 
@@ -269,8 +348,6 @@ def test_cli_runs_the_adaptive_tracker(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the robustness target is not met (docs/tracker-adaptive"
-                   ".md, Monte Carlo): remove this mark when it is")
 def test_monte_carlo_meets_the_robustness_target():
     """200 draws of the plant's m, I, mu_x, mu_y, d (+-20 %) on Dask: 95 % within 4 mm."""
     summary = study.mc_summary(study.monte_carlo())

@@ -31,10 +31,11 @@ QUICK_STOP = obs.QUICK_STOP
 #: the design's gains (the scenario's and the block's defaults; the blocks below say why)
 K = ADAPTIVE_OBSERVER["K"]
 RATE = BrushLoadEstimator().parameters["rate"].default
+BIAS_RATE = BrushLoadEstimator().parameters["bias_rate"].default
 OBSERVER_K = obs.BANDWIDTH  # the first design's bandwidth
 T_MOTOR = 0.02  # s, the motor lag of the tolerance cases
-RECORD_ADAPTIVE = obs.STUDY_RECORD + ["estimator.F_s_estimate", "observer.load_estimate",
-                                      "adaptation.load_estimate"]
+RECORD_ADAPTIVE = obs.STUDY_RECORD + ["estimator.F_s_estimate", "estimator.bias_estimate",
+                                      "observer.load_estimate", "adaptation.load_estimate"]
 #: the variation of the plant's brush force in the robustness cases: 50 N +- 20 % at 0.1 Hz
 VARIATION = (("depth", 0.2), ("frequency", 0.1))
 VARIED_FORCE = 40.0  # N: the mean of the rate table's varying force (peak 48 N)
@@ -105,7 +106,7 @@ def record_of(system) -> list:
 def run_case(case: dict) -> dict:
     """Build, run and evaluate one case (:func:`cosim.duct.observer_study.evaluate`), plus the
     largest traction use before and after the transient and, for the adaptive tracker, the
-    magnitudes a = (wall, top) [N] at the end."""
+    magnitudes a = (wall, top) [N] and the bias b = (p1, p2) [N] at the end."""
     c = full_case(case)
     system = build(c)
     result, failed = obs.simulate(system, stop=c["stop"], step=c["step"], engine=c["engine"],
@@ -119,6 +120,8 @@ def run_case(case: dict) -> dict:
         if c["tracker"] == "adaptive":
             out["a_wall"] = float(result["estimator.F_s_estimate[1]"][-1])
             out["a_top"] = float(result["estimator.F_s_estimate[2]"][-1])
+            out["bias"] = tuple(float(result[f"estimator.bias_estimate[{i}]"][-1])
+                                for i in (1, 2))
     return out
 
 
@@ -207,7 +210,8 @@ def quick_block(quick=True) -> str:
             f"\\|e_y\\| = {row['err_y']:.3f} mm between {TRANSIENT:g} and {QUICK_STOP:g} s; "
             f"max traction use {row['traction_max']:.3f} over the run; status "
             f"{row['status']}; magnitudes at the end {row['a_wall']:.2f} N (wall), "
-            f"{row['a_top']:.2f} N (top).")
+            f"{row['a_top']:.2f} N (top), bias at the end {row['bias'][0]:.4f} N (p1), "
+            f"{row['bias'][1]:.4f} N (p2).")
 
 
 # -- the 50 N target and the comparison -----------------------------------------------------------
@@ -348,10 +352,11 @@ def linear_loop(case: dict, t=obs.WALL):
 
 def rightmost(case: dict, t=obs.WALL) -> complex:
     """The linearized loop's pole with the largest real part [1/s], leaving out the adaptive
-    loop's exact 0 (the magnitude of the case the arm is not in holds: poles_block)."""
+    loop's exact zeros (the magnitude of the case the arm is not in holds; the active one
+    trades with the bias along the regressor: poles_block)."""
     p = obs.poles(linear_loop(case, t))
     if full_case(case)["tracker"] == "adaptive":
-        p = np.delete(p, np.argmin(np.abs(p)))
+        p = np.delete(p, np.argsort(np.abs(p))[:ZERO_POLES])
     return complex(p[np.argmax(p.real)])
 
 
@@ -360,10 +365,15 @@ def format_pole(z: complex) -> str:
     return f"{z.real:+.3f} +/- {abs(z.imag):.2f}j" if abs(z.imag) > 1e-9 else f"{z.real:+.3f}"
 
 
-def adaptation_poles(K_=K, rate=RATE):
-    """Roots of s^2 + K s + K lambda: the active magnitude and its residual (derivation on the
-    page)."""
-    return np.roots([1.0, K_, K_ * rate])
+#: the adaptive loop's poles at 0 linearized at a fixed time: the magnitude of the case the arm
+#: is not in, and the active magnitude's trade with the bias along the regressor
+ZERO_POLES = 2 if BIAS_RATE > 0 else 1
+
+
+def adaptation_poles(K_=K, rate=RATE, bias_rate=BIAS_RATE):
+    """Roots of s^2 + (K + mu) s + K (lambda + mu): the active magnitude, the residual and the
+    bias along the regressor, besides 0 (derivation on the page)."""
+    return np.roots([1.0, K_ + bias_rate, K_ * (rate + bias_rate)])
 
 
 def poles_block(quick=False) -> str:
@@ -385,17 +395,204 @@ def poles_block(quick=False) -> str:
         found[name] = p
         body.append([name, obs.format_poles(p)])
     designed = np.roots([1, 4, 28, 75])
-    expected = np.concatenate([designed, designed, [-K] * 3, adaptation_poles(), [0.0]])
+    expected = np.concatenate([designed, designed, [-K] * 3, adaptation_poles(),
+                               [0.0] * ZERO_POLES, [-BIAS_RATE] if BIAS_RATE > 0 else []])
     gaps = [obs.pole_distance(found[n], expected) for n in list(found)[2:4]]
     z = adaptation_poles()
     return (obs.markdown_table(["loop (linearized on the straight line, preset `exact`, no "
                                 "brush load)", "poles [1/s]"], body) + "\n\n"
             f"The adaptive loop with the exact model has the designed poles twice, the two "
             f"observers' at -K = -{K:g} (three of their four: the fourth pairs with the active "
-            f"magnitude), the pair s^2 + K s + K lambda = 0 at {z[0].real:.2f} and "
-            f"{z[1].real:.2f} 1/s (K = {K:g}, lambda = {RATE:g} 1/s), and 0: the magnitude of "
-            f"the case the arm is not in holds. Largest distance from that set: "
+            f"magnitude and the bias along the regressor), the pair s^2 + (K + mu) s + "
+            f"K (lambda + mu) = 0 at {z[0].real:.2f} and {z[1].real:.2f} 1/s (K = {K:g}, "
+            f"lambda = {RATE:g}, mu = {BIAS_RATE:g} 1/s), -mu = -{BIAS_RATE:g} (the bias "
+            f"across the regressor), and 0 twice: the magnitude of the case the arm is not in "
+            f"holds, and at a fixed time the active magnitude and the bias trade along the "
+            f"regressor (the design section: the regressor's turn between the cases removes "
+            f"it). Largest distance from that set: "
             f"{max(gaps):.1e} 1/s (arm on the wall and on the top).")
+
+
+# -- the bias estimate ----------------------------------------------------------------------------
+def regressor(estimator, t: float, v_body, a) -> tuple:
+    """The regressor phi(p, t) [N per N] of the active case and its index (0 wall, 1 top),
+    read from a BrushLoadEstimator block's own derivatives: with the bias at 0 a unit residual
+    e_i moves the active magnitude at w_i = lambda phi_i / |phi|^2, so phi = lambda w / |w|^2
+    (needs lambda > 0 and t past the first half period, where one magnitude moves)."""
+    rate = estimator.parameter_values()["rate"]
+    x = np.array([a[0], a[1], 0.0, 0.0])
+    d = np.array([estimator.derivatives(t, x, estimator.input_vector(
+        {"v_body": list(v_body), "residual": e}))[:2] for e in ([1.0, 0.0], [0.0, 1.0])])
+    active = int(np.argmax(np.abs(d).sum(axis=0)))
+    w = d[:, active]
+    return rate * w / float(w @ w), active
+
+
+def error_model(phi, active: int, K_: float, rate: float, bias_rate: float) -> np.ndarray:
+    """A of the estimate's error dynamics z' = A z, z = (a*_wall - a_wall, a*_top - a_top, r,
+    b) [N], exact model: r' = K (e_c phi - r), e_c' = -lambda phi.(r - b) / |phi|^2 (the other
+    magnitude holds), b' = mu (r - b)."""
+    A = np.zeros((6, 6))
+    A[2:4, active] = K_ * np.asarray(phi)
+    A[2:4, 2:4] = -K_ * np.eye(2)
+    g = rate * np.asarray(phi) / float(np.dot(phi, phi))
+    A[active, 2:4], A[active, 4:6] = -g, g
+    A[4:6, 2:4], A[4:6, 4:6] = bias_rate * np.eye(2), -bias_rate * np.eye(2)
+    return A
+
+
+def floquet_exponents(estimator, times, v_body, a, K_=K) -> np.ndarray:
+    """Floquet exponents [1/s] of :func:`error_model` over the samples ``times`` (one arm
+    period after the transient, the recorded body velocities ``v_body`` (2 x n) and magnitudes
+    ``a`` (2 x n)), A held over each sample interval: log|eig(monodromy)| / period, largest
+    first."""
+    from scipy.linalg import expm
+    pars = estimator.parameter_values()
+    monodromy = np.eye(6)
+    for i in range(len(times)):
+        h = (times[i + 1] if i + 1 < len(times) else times[0] + pars["period"]) - times[i]
+        phi, active = regressor(estimator, times[i], v_body[:, i], a[:, i])
+        monodromy = expm(error_model(phi, active, K_, pars["rate"], pars["bias_rate"]) * h) \
+            @ monodromy
+    mu = np.linalg.eigvals(monodromy)
+    return np.sort(np.log(np.abs(mu)) / pars["period"])[::-1]
+
+
+def slowest_exponent(bias_rate: float = BIAS_RATE) -> float:
+    """The slowest Floquet exponent [1/s] of the exact-model error model at ``bias_rate``,
+    over the arm period after the transient of the 50 N run."""
+    system, res = exact_bias_run(stop=TRANSIENT + 1.5, beliefs=(("bias_rate", bias_rate),))
+    est = system.components["estimator"].block
+    t = res["time"]
+    one = (t >= TRANSIENT - 1e-9) & (t < TRANSIENT + est.parameter_values()["period"] - 1e-9)
+    return float(floquet_exponents(est, t[one], obs.series(res, "platform.v_body", 2)[:, one],
+                                   obs.series(res, "estimator.F_s_estimate", 2)[:, one])[0])
+
+
+def decay_rate(times, values, start: float, stop: float) -> float:
+    """The least-squares rate [1/s] of log|values| between ``start`` and ``stop`` [s]."""
+    sel = (times >= start) & (times <= stop)
+    return float(-np.polyfit(times[sel], np.log(np.abs(values[sel])), 1)[0])
+
+
+BIAS_STOP = 20.0  # s: the bias table's runs (errors judged after the 10 s transient)
+BIAS_FIT = (5.0, 15.0)  # s: where the exact-model bias decay is fitted
+BIAS_PLANTS = ((), (("m", 0.8),), (("mu_x", 1.2),), (("mu_y", 0.8),), (("d", 0.8),))
+
+
+def exact_bias_run(stop=BIAS_STOP, **case):
+    """The adaptive loop at 50 N with the plant nominal: (system, result) with the bias and
+    magnitudes recorded."""
+    system = build({"stop": stop, **case})
+    result, failed = obs.simulate(system, stop=stop, record=record_of(system))
+    if failed:
+        raise RuntimeError(f"the exact-model adaptive run failed: {failed}")
+    return system, result
+
+
+def regressor_directions(estimator, times, v_body, a) -> dict:
+    """The regressor's unit vector u in (p1, p2) (sign chosen with u_p1 >= 0), averaged over
+    the samples of each contact: 'left wall', 'top', 'right wall' (the wall's sides by the
+    sign of u_p2, which the brush's yaw moment flips); values (u, share of the samples)."""
+    groups: dict = {}
+    for i, ti in enumerate(times):
+        phi, active = regressor(estimator, ti, v_body[:, i], a[:, i])
+        u = phi / np.linalg.norm(phi)
+        u = -u if u[0] < 0 else u
+        name = "top" if active else ("left wall" if u[1] > 0 else "right wall")
+        groups.setdefault(name, []).append(u)
+    return {n: (np.mean(us, axis=0), len(us) / len(times)) for n, us in groups.items()}
+
+
+def settled_from(times, values, target, tol=0.01) -> float:
+    """The time [s] from which ``values`` stay within ``tol`` (relative) of ``target``."""
+    off = np.abs(values - target) > tol * abs(target)
+    return float(times[np.flatnonzero(off)[-1] + 1]) if off.any() else float(times[0])
+
+
+def bias_block(quick=False) -> str:
+    """The bias estimate: its decay with the plant nominal against the error model's Floquet
+    exponents, the regressor's turn that makes it converge, its cost in the start-up, and what
+    it takes up with the plant off its model; the Monte Carlo at several bias rates."""
+    system, res = exact_bias_run()
+    est = system.components["estimator"].block
+    t = res["time"]
+    b = obs.series(res, "estimator.bias_estimate", 2)
+    a = obs.series(res, "estimator.F_s_estimate", 2)
+    period = est.parameter_values()["period"]
+    one = (t >= TRANSIENT - 1e-9) & (t < TRANSIENT + period - 1e-9)
+    v_one = obs.series(res, "platform.v_body", 2)[:, one]
+    exps = floquet_exponents(est, t[one], v_one, a[:, one])
+    measured = decay_rate(t, np.linalg.norm(b, axis=0), *BIAS_FIT)
+    directions = regressor_directions(est, t[one], v_one, a[:, one])
+    _, plain = exact_bias_run(beliefs=(("bias_rate", 0.0),))
+    start = {name: (settled_from(r["time"], r["estimator.F_s_estimate[1]"], F_S),
+                    settled_from(r["time"], r["estimator.F_s_estimate[2]"], F_S),
+                    float(obs.series(r, "platform.traction_use", 4)[
+                        :, r["time"] < TRANSIENT].max()))
+             for name, r in (("with", res), ("without", plain))}
+    pair, pair_0 = adaptation_poles(), adaptation_poles(bias_rate=0.0)
+    cases = [{"plant": tuple((n, f * PAPER_PLATFORM[n]) for n, f in plant), "rate": RATE,
+              "stop": BIAS_STOP, **({"beliefs": (("bias_rate", mu),)} if mu != BIAS_RATE
+                                    else {})}
+             for plant in BIAS_PLANTS for mu in (0.0, BIAS_RATE)]
+    found = run_cases(cases)
+    body = []
+    for c, r in zip(cases, found):
+        plant = ", ".join(f"{n} {v / PAPER_PLATFORM[n] - 1:+.0%}" for n, v in c["plant"]) \
+            or "nominal"
+        mu = dict(c.get("beliefs", ())).get("bias_rate", BIAS_RATE)
+        bias = f"{r['bias'][0]:.2f} / {r['bias'][1]:.2f}" if mu else "-"
+        body.append([plant, f"{mu:g}", f"{err(r):.2f}", g2(r["traction_max"]), r["status"],
+                     f"{r['a_wall']:.2f} / {r['a_top']:.2f}", bias])
+    turn = "; ".join(f"{n} ({u[0]:.2f}, {u[1]:+.2f}), {100 * share:.0f} % of the period"
+                     for n, (u, share) in sorted(directions.items()))
+    return (f"With the plant nominal ({BIAS_STOP:g} s run, {describe({})}, bias rate mu = "
+            f"{BIAS_RATE:g} 1/s, {F_S:g} N) the bias falls from its largest "
+            f"{np.abs(b).max():.3f} N to {np.abs(b[:, -1]).max():.1e} N at {t[-1]:g} s and the "
+            f"magnitudes end at {a[0, -1]:.4f} N (wall), {a[1, -1]:.4f} N (top): |b| decays at "
+            f"{measured:.3f} 1/s (fitted between {BIAS_FIT[0]:g} and {BIAS_FIT[1]:g} s); the "
+            f"error model's slowest Floquet exponent over the arm period from {TRANSIENT:g} s "
+            f"is {exps[0]:.3f} 1/s (all: " + ", ".join(f"{e:.2f}" for e in exps) + " 1/s). "
+            f"The regressor's direction over that period (unit vector in (p1, p2)): {turn}. "
+            f"The price in the start-up, with the bias and without it (mu = 0): the wall's "
+            f"magnitude within 1 % of {F_S:g} N from {start['with'][0]:.2f} s on against "
+            f"{start['without'][0]:.2f} s, the top's from {start['with'][1]:.2f} s against "
+            f"{start['without'][1]:.2f} s; the start-up's largest traction use "
+            f"{start['with'][2]:.2f} against {start['without'][2]:.2f}; the magnitude's pair "
+            f"at a fixed time {pair[0].real:.1f}, {pair[1].real:.1f} 1/s against "
+            f"{pair_0[0].real:.1f}, {pair_0[1].real:.1f} 1/s.\n\n"
+            + obs.markdown_table(["plant", "bias rate mu [1/s]", "max error [mm]",
+                                  "max traction use", "status",
+                                  "magnitudes at the end, wall / top [N]",
+                                  "bias at the end, p1 / p2 [N]"], body)
+            + f"\n\n(preset `{PRESET}`, F_s = {F_S:g} N, {BIAS_STOP:g} s, step "
+              f"{STEP * 1e3:g} ms, {ENGINE} engine; errors after {TRANSIENT:g} s; the plant's "
+              f"parameter off, the models nominal; mu = 0: no bias estimate.)\n\n"
+            + bias_rate_table())
+
+
+BIAS_RATES = (0.0, 0.5, 2.0, 5.0)  # 1/s: the Monte Carlo of the bias-rate table
+
+
+def bias_rate_table() -> str:
+    """The Monte Carlo (the robustness section's draws) at each bias rate, with the slowest
+    Floquet exponent of the exact-model error model at that rate."""
+    body = []
+    for mu in BIAS_RATES:
+        # the design's is the robustness section's run (generated before this block)
+        known = _MC.get(False, {}).get("base") if mu == BIAS_RATE else None
+        s = known or mc_summary(monte_carlo(bias_rate=mu))
+        slowest = f"{slowest_exponent(mu):.3f}" if mu > 0 else "-"
+        body.append([f"{mu:g}" + (" (the design)" if mu == BIAS_RATE else ""),
+                     f"{s['within']:.1f}", f"{s['feasible']:.1f}", f"{s['both']:.1f}",
+                     f"{s['p95']:.2f}", f"{s['max']:.2f}", slowest])
+    return (obs.markdown_table(["bias rate mu [1/s]", "draws within 4 mm [%]",
+                                "draws with status ok [%]", "both [%]",
+                                "95th percentile of the max error [mm]", "worst [mm]",
+                                "slowest Floquet exponent, plant exact [1/s]"], body)
+            + f"\n\n({MC_DRAWS} draws, seed {MC_SEED}, as in the robustness section; mu = 0: "
+              f"no bias estimate, the design before it.)")
 
 
 # -- bandwidth and rate ---------------------------------------------------------------------------
@@ -731,9 +928,10 @@ def feasibility_metrics(result) -> dict:
 
 
 def monte_carlo(n=MC_DRAWS, seed=MC_SEED, stop=DURATION, v_eps=None, step=STEP,
-                executor="dask", n_workers=None):
+                executor="dask", n_workers=None, bias_rate=None):
     """The adaptive loop at 50 N with m, I, mu_x, mu_y, d of the plant only drawn uniformly
-    within +-20 % (the same draws as the observer study's), on Dask (cosim.sweeps)."""
+    within +-20 % (the same draws as the observer study's), on Dask (cosim.sweeps);
+    ``bias_rate`` [1/s]: the estimator's (None: its default)."""
     from cosim.sweeps import Uniform, sweep
     samples = {f"platform.{p}": Uniform((1 - MC_SPREAD) * PAPER_PLATFORM[p],
                                         (1 + MC_SPREAD) * PAPER_PLATFORM[p])
@@ -741,6 +939,8 @@ def monte_carlo(n=MC_DRAWS, seed=MC_SEED, stop=DURATION, v_eps=None, step=STEP,
     fixed = {"preset": PRESET, "F_s": F_S, "load_model": 0.0, "tracker": "adaptive"}
     if v_eps is not None:
         fixed["scenario.platform.v_eps"] = v_eps
+    if bias_rate is not None:
+        fixed["scenario.estimator.bias_rate"] = bias_rate
     return sweep("cosim.duct.scenarios:duct_cleaning", samples=samples, n_samples=n, seed=seed,
                  fixed=fixed, stop_time=stop, step=step, output_interval=obs.OUTPUT_INTERVAL,
                  engine=ENGINE, record=RECORD, metrics=feasibility_metrics, executor=executor,
@@ -934,6 +1134,7 @@ BLOCKS = {
     "convergence": lambda quick, figures: convergence_block(quick),
     "load-curve": load_curve_block,
     "monte-carlo": monte_carlo_block,
+    "bias": lambda quick, figures: bias_block(quick),
     "comparison": lambda quick, figures: comparison_block(quick),
     "verdict": lambda quick, figures: verdict_block(quick),
 }
