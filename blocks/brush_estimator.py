@@ -79,12 +79,13 @@ class BrushLoadEstimator(Block):
     ``bias_estimate``), the residual's part that is not the brush's (a plant off its model
     adds a nearly constant generalized load the fit would otherwise put into a):
 
-        da_c/dt = lambda (phi . (r - b)) / (phi . phi),    db/dt = mu (r - b),
+        da_c/dt = lambda (phi . (r - b)) / (phi . phi),    db/dt = nu (r - b),
 
-    ``rate`` = lambda, ``bias_rate`` = mu [1/s] (mu = 0: no bias estimate); the other magnitude
+    ``rate`` = lambda, ``bias_rate`` = nu [1/s] (nu = 0: no bias estimate); the other magnitude
     holds. With phi's direction fixed a and b trade along it (a zero pole); the regressor's
-    direction changing between the contact cases makes both converge (the page's analysis). Until the arm first reaches the top (t < period/2 on the left wall)
-    a_II moves with a_I: the top's load is predicted from the wall's through the model's mu.
+    direction changing between the contact cases makes both converge (the page's analysis).
+    Until the arm first reaches the top (t < period/2 on the left wall) a_II moves with a_I:
+    the top's load is predicted from the wall's through the model's mu.
     Projection keeps each magnitude within [0, ``a_max``] (F_s >= 0).
 
     The outputs depend on the states and time only (no direct feedthrough).
@@ -118,9 +119,9 @@ class BrushLoadEstimator(Block):
             eq.constraint(c.check, c.message, c.parameters)
         lam = eq.parameter("rate", 20.0, "1/s", "adaptation rate lambda of the active case's "
                            "magnitude", min=0)
-        mu_b = eq.parameter("bias_rate", 2.0, "1/s", "adaptation rate mu of the bias b, the "
-                            "residual's part not along the regressor (0: no bias estimate)",
-                            min=0)
+        nu = eq.parameter("bias_rate", 1.0, "1/s", "adaptation rate nu of the bias b, the "
+                          "residual's constant part that is not the brush's (0: no bias "
+                          "estimate)", min=0)
         a_max = eq.parameter("a_max", 1000.0, "N", "upper bound of the magnitudes "
                              "(projection)", min=0, min_exclusive=True)
         p1, p2 = eq.input("v_body", 2, "m/s", "measured body velocity (p1, p2)",
@@ -162,7 +163,7 @@ class BrushLoadEstimator(Block):
         back = [BACK_RATE * (a - x) for a, x in ((a_I, x_I), (a_II, x_II))]
         eq.der([x_I, x_II], [on_wall * step + back[0],
                              (first_half * on_wall + (case - 1)) * step + back[1]])
-        eq.der(list(bias), list(mu_b * unexplained))
+        eq.der(list(bias), list(nu * unexplained))
         a_c = on_wall * a_I + (case - 1) * a_II
         eq.output("dFz", [a_c * s for s in S_z], "N", "estimated extra normal load per wheel "
                   "(FL, FR, RR, RL)")

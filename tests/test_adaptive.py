@@ -152,17 +152,17 @@ def test_magnitude_converges_to_a_constant_load_as_the_exact_second_order_respon
 
 
 def test_with_a_fixed_regressor_magnitude_and_bias_trade_along_it_as_the_exact_solution():
-    """bias_rate mu > 0, the regressor phi fixed: the linear system of _constant_load_loop's
-    docstring, z = (a, s, beta), exactly; the invariant a - (lambda / mu) beta = 0 holds and a
-    ends at a_true lambda / (lambda + mu), the bias at (a_true - a) phi: with one direction of
+    """bias_rate nu > 0, the regressor phi fixed: the linear system of _constant_load_loop's
+    docstring, z = (a, s, beta), exactly; the invariant a - (lambda / nu) beta = 0 holds and a
+    ends at a_true lambda / (lambda + nu), the bias at (a_true - a) phi: with one direction of
     phi, a bias along it cannot be told from the brush (the zero pole of the page)."""
     from scipy.linalg import expm
-    K, rate, mu, a_true = 100.0, 20.0, 5.0, 42.0
-    A = np.array([[0.0, rate, -rate], [-K, -K, 0.0], [0.0, mu, -mu]])
+    K, rate, nu, a_true = 100.0, 20.0, 5.0, 42.0
+    A = np.array([[0.0, rate, -rate], [-K, -K, 0.0], [0.0, nu, -nu]])
     forcing = np.array([0.0, K * a_true, 0.0])
     deviations = []
     for step in (4e-3, 2e-3, 1e-3):
-        system, phi = _constant_load_loop(K, rate, a_true, bias_rate=mu)
+        system, phi = _constant_load_loop(K, rate, a_true, bias_rate=nu)
         result = system.simulate(0.0, 2.0, step, output_interval=0.02, engine="monolithic",
                                  record=["estimator.F_s_estimate", "estimator.bias_estimate"])
         t = result["time"]
@@ -176,11 +176,11 @@ def test_with_a_fixed_regressor_magnitude_and_bias_trade_along_it_as_the_exact_s
         deviations.append(np.max(np.abs(a - exact[:, 0])) + np.max(np.abs(beta - exact[:, 2])))
         # b stays along phi (the residual has no other component)
         np.testing.assert_allclose(b, np.outer(phi, beta), atol=1e-9 * a_true)
-        np.testing.assert_allclose(a, rate / mu * beta, atol=1e-9 * a_true)
+        np.testing.assert_allclose(a, rate / nu * beta, atol=1e-9 * a_true)
     assert deviations[-1] < 1e-5 * a_true
     assert deviations[1] < deviations[0] / 8 and deviations[2] < deviations[1] / 8
-    assert abs(exact[-1, 0] - a_true * rate / (rate + mu)) < 1e-4 * a_true
-    assert abs(a[-1] - a_true * rate / (rate + mu)) < 1e-4 * a_true
+    assert abs(exact[-1, 0] - a_true * rate / (rate + nu)) < 1e-4 * a_true
+    assert abs(a[-1] - a_true * rate / (rate + nu)) < 1e-4 * a_true
 
 
 def test_exact_plant_bias_decays_at_the_error_models_floquet_rate():
@@ -197,14 +197,16 @@ def test_exact_plant_bias_decays_at_the_error_models_floquet_rate():
     exps = study.floquet_exponents(est, t[one], observer_study.series(
         res, "platform.v_body", 2)[:, one], a[:, one])
     assert np.all(exps < 0)
-    measured = study.decay_rate(t, np.linalg.norm(b, axis=0), 5.0, 15.0)
-    assert abs(measured + exps[0]) < 0.01 * abs(exps[0])
+    # |b| and each magnitude's error a - 50 N decay at the slowest exponent
+    for decaying in (np.linalg.norm(b, axis=0), a[0] - 50.0, a[1] - 50.0):
+        measured = study.decay_rate(t, decaying, 5.0, 15.0)
+        assert abs(measured + exps[0]) < 0.01 * abs(exps[0])
     assert np.abs(b).max() > 0.1  # it moved (the start-up's residual)
     assert np.abs(b[:, -1]).max() < np.abs(b).max() * np.exp(exps[0] * 15.0)
-    np.testing.assert_allclose(a[:, -1], 50.0, rtol=1e-5)
+    np.testing.assert_allclose(a[:, -1], 50.0, rtol=1e-4)
 
 
-def test_bias_estimate_sees_a_frozen_regressor_only_across_it():
+def test_a_residual_along_the_regressor_moves_the_magnitude_across_it_only_the_bias():
     """The regressor read back from the block's derivatives (study.regressor) is the brush's
     phi: a residual along it moves the magnitude, one across it the bias only."""
     est = BrushLoadEstimator()
@@ -216,7 +218,8 @@ def test_bias_estimate_sees_a_frozen_regressor_only_across_it():
         d = est.derivatives(5.0, _x(50.0, 50.0), est.input_vector({"v_body": v,
                                                                   "residual": list(r)}))
         assert (abs(d[0]) > 1e-3) == moves
-        np.testing.assert_allclose(d[2:], 2.0 * r, rtol=1e-12)
+        np.testing.assert_allclose(d[2:], est.parameter_values()["bias_rate"] * r,
+                                   rtol=1e-12)
 
 
 @pytest.mark.parametrize("bias_rate", [0.0, 2.0])
@@ -229,18 +232,18 @@ def test_projection_keeps_the_magnitude_at_zero_against_a_negative_load(bias_rat
 
 
 @pytest.mark.slow  # about a minute: the Jacobians of the whole adaptive loop
-@pytest.mark.parametrize("mu", [0.0, 3.0])
-def test_linearized_exact_loop_has_the_designed_the_observers_and_the_adaptations_poles(mu):
+@pytest.mark.parametrize("nu", [0.0, 3.0])
+def test_linearized_exact_loop_has_the_designed_the_observers_and_the_adaptations_poles(nu):
     """Exact model, no load: (s^3 + 4 s^2 + 28 s + 75)^2, (s + K)^3, the held magnitude's 0;
-    without the bias (mu = 0) s^2 + K s + K lambda (and 0 for the bias states); with it
-    s (s^2 + (K + mu) s + K (lambda + mu)) and -mu."""
+    without the bias (nu = 0) s^2 + K s + K lambda (and 0 for the bias states); with it
+    s (s^2 + (K + nu) s + K (lambda + nu)) and -nu."""
     K, rate = 80.0, 12.0
     loop = duct_cleaning("exact", F_s=0.0, load_model=0.0, tracker="adaptive",
-                         observer={"K": K}, estimator={"rate": rate, "bias_rate": mu})
+                         observer={"K": K}, estimator={"rate": rate, "bias_rate": nu})
     lin = loop.linearize(straight_line_point(loop, 5.0), outputs=["tracker.error"])
     designed = np.roots([1, 4, 28, 75])
     expected = np.concatenate([designed, designed, [-K] * 3,
-                               np.roots([1, K + mu, K * (rate + mu)]), [0, 0, -mu]])
+                               np.roots([1, K + nu, K * (rate + nu)]), [0, 0, -nu]])
     assert observer_study.pole_distance(np.linalg.eigvals(lin.A), expected) < 1e-6
 
 

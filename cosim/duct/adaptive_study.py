@@ -371,7 +371,7 @@ ZERO_POLES = 2 if BIAS_RATE > 0 else 1
 
 
 def adaptation_poles(K_=K, rate=RATE, bias_rate=BIAS_RATE):
-    """Roots of s^2 + (K + mu) s + K (lambda + mu): the active magnitude, the residual and the
+    """Roots of s^2 + (K + nu) s + K (lambda + nu): the active magnitude, the residual and the
     bias along the regressor, besides 0 (derivation on the page)."""
     return np.roots([1.0, K_ + bias_rate, K_ * (rate + bias_rate)])
 
@@ -403,9 +403,9 @@ def poles_block(quick=False) -> str:
                                 "brush load)", "poles [1/s]"], body) + "\n\n"
             f"The adaptive loop with the exact model has the designed poles twice, the two "
             f"observers' at -K = -{K:g} (three of their four: the fourth pairs with the active "
-            f"magnitude and the bias along the regressor), the pair s^2 + (K + mu) s + "
-            f"K (lambda + mu) = 0 at {z[0].real:.2f} and {z[1].real:.2f} 1/s (K = {K:g}, "
-            f"lambda = {RATE:g}, mu = {BIAS_RATE:g} 1/s), -mu = -{BIAS_RATE:g} (the bias "
+            f"magnitude and the bias along the regressor), the pair s^2 + (K + nu) s + "
+            f"K (lambda + nu) = 0 at {z[0].real:.2f} and {z[1].real:.2f} 1/s (K = {K:g}, "
+            f"lambda = {RATE:g}, nu = {BIAS_RATE:g} 1/s), -nu = -{BIAS_RATE:g} (the bias "
             f"across the regressor), and 0 twice: the magnitude of the case the arm is not in "
             f"holds, and at a fixed time the active magnitude and the bias trade along the "
             f"regressor (the design section: the regressor's turn between the cases removes "
@@ -431,7 +431,7 @@ def regressor(estimator, t: float, v_body, a) -> tuple:
 def error_model(phi, active: int, K_: float, rate: float, bias_rate: float) -> np.ndarray:
     """A of the estimate's error dynamics z' = A z, z = (a*_wall - a_wall, a*_top - a_top, r,
     b) [N], exact model: r' = K (e_c phi - r), e_c' = -lambda phi.(r - b) / |phi|^2 (the other
-    magnitude holds), b' = mu (r - b)."""
+    magnitude holds), b' = nu (r - b)."""
     A = np.zeros((6, 6))
     A[2:4, active] = K_ * np.asarray(phi)
     A[2:4, 2:4] = -K_ * np.eye(2)
@@ -454,8 +454,8 @@ def floquet_exponents(estimator, times, v_body, a, K_=K) -> np.ndarray:
         phi, active = regressor(estimator, times[i], v_body[:, i], a[:, i])
         monodromy = expm(error_model(phi, active, K_, pars["rate"], pars["bias_rate"]) * h) \
             @ monodromy
-    mu = np.linalg.eigvals(monodromy)
-    return np.sort(np.log(np.abs(mu)) / pars["period"])[::-1]
+    eig = np.linalg.eigvals(monodromy)
+    return np.sort(np.log(np.abs(eig)) / pars["period"])[::-1]
 
 
 def slowest_exponent(bias_rate: float = BIAS_RATE) -> float:
@@ -533,21 +533,21 @@ def bias_block(quick=False) -> str:
              for name, r in (("with", res), ("without", plain))}
     pair, pair_0 = adaptation_poles(), adaptation_poles(bias_rate=0.0)
     cases = [{"plant": tuple((n, f * PAPER_PLATFORM[n]) for n, f in plant), "rate": RATE,
-              "stop": BIAS_STOP, **({"beliefs": (("bias_rate", mu),)} if mu != BIAS_RATE
+              "stop": BIAS_STOP, **({"beliefs": (("bias_rate", nu),)} if nu != BIAS_RATE
                                     else {})}
-             for plant in BIAS_PLANTS for mu in (0.0, BIAS_RATE)]
+             for plant in BIAS_PLANTS for nu in (0.0, BIAS_RATE)]
     found = run_cases(cases)
     body = []
     for c, r in zip(cases, found):
         plant = ", ".join(f"{n} {v / PAPER_PLATFORM[n] - 1:+.0%}" for n, v in c["plant"]) \
             or "nominal"
-        mu = dict(c.get("beliefs", ())).get("bias_rate", BIAS_RATE)
-        bias = f"{r['bias'][0]:.2f} / {r['bias'][1]:.2f}" if mu else "-"
-        body.append([plant, f"{mu:g}", f"{err(r):.2f}", g2(r["traction_max"]), r["status"],
+        nu = dict(c.get("beliefs", ())).get("bias_rate", BIAS_RATE)
+        bias = f"{r['bias'][0]:.2f} / {r['bias'][1]:.2f}" if nu else "-"
+        body.append([plant, f"{nu:g}", f"{err(r):.2f}", g2(r["traction_max"]), r["status"],
                      f"{r['a_wall']:.2f} / {r['a_top']:.2f}", bias])
     turn = "; ".join(f"{n} ({u[0]:.2f}, {u[1]:+.2f}), {100 * share:.0f} % of the period"
                      for n, (u, share) in sorted(directions.items()))
-    return (f"With the plant nominal ({BIAS_STOP:g} s run, {describe({})}, bias rate mu = "
+    return (f"With the plant nominal ({BIAS_STOP:g} s run, {describe({})}, bias rate nu = "
             f"{BIAS_RATE:g} 1/s, {F_S:g} N) the bias falls from its largest "
             f"{np.abs(b).max():.3f} N to {np.abs(b[:, -1]).max():.1e} N at {t[-1]:g} s and the "
             f"magnitudes end at {a[0, -1]:.4f} N (wall), {a[1, -1]:.4f} N (top): |b| decays at "
@@ -555,43 +555,43 @@ def bias_block(quick=False) -> str:
             f"error model's slowest Floquet exponent over the arm period from {TRANSIENT:g} s "
             f"is {exps[0]:.3f} 1/s (all: " + ", ".join(f"{e:.2f}" for e in exps) + " 1/s). "
             f"The regressor's direction over that period (unit vector in (p1, p2)): {turn}. "
-            f"The price in the start-up, with the bias and without it (mu = 0): the wall's "
+            f"The price in the start-up, with the bias and without it (nu = 0): the wall's "
             f"magnitude within 1 % of {F_S:g} N from {start['with'][0]:.2f} s on against "
             f"{start['without'][0]:.2f} s, the top's from {start['with'][1]:.2f} s against "
             f"{start['without'][1]:.2f} s; the start-up's largest traction use "
             f"{start['with'][2]:.2f} against {start['without'][2]:.2f}; the magnitude's pair "
             f"at a fixed time {pair[0].real:.1f}, {pair[1].real:.1f} 1/s against "
             f"{pair_0[0].real:.1f}, {pair_0[1].real:.1f} 1/s.\n\n"
-            + obs.markdown_table(["plant", "bias rate mu [1/s]", "max error [mm]",
+            + obs.markdown_table(["plant", "bias rate nu [1/s]", "max error [mm]",
                                   "max traction use", "status",
                                   "magnitudes at the end, wall / top [N]",
                                   "bias at the end, p1 / p2 [N]"], body)
             + f"\n\n(preset `{PRESET}`, F_s = {F_S:g} N, {BIAS_STOP:g} s, step "
               f"{STEP * 1e3:g} ms, {ENGINE} engine; errors after {TRANSIENT:g} s; the plant's "
-              f"parameter off, the models nominal; mu = 0: no bias estimate.)\n\n"
+              f"parameter off, the models nominal; nu = 0: no bias estimate.)\n\n"
             + bias_rate_table())
 
 
-BIAS_RATES = (0.0, 0.5, 2.0, 5.0)  # 1/s: the Monte Carlo of the bias-rate table
+BIAS_RATES = (0.0, 0.2, 0.5, 1.0, 2.0, 5.0)  # 1/s: the Monte Carlo of the bias-rate table
 
 
 def bias_rate_table() -> str:
     """The Monte Carlo (the robustness section's draws) at each bias rate, with the slowest
     Floquet exponent of the exact-model error model at that rate."""
     body = []
-    for mu in BIAS_RATES:
+    for nu in BIAS_RATES:
         # the design's is the robustness section's run (generated before this block)
-        known = _MC.get(False, {}).get("base") if mu == BIAS_RATE else None
-        s = known or mc_summary(monte_carlo(bias_rate=mu))
-        slowest = f"{slowest_exponent(mu):.3f}" if mu > 0 else "-"
-        body.append([f"{mu:g}" + (" (the design)" if mu == BIAS_RATE else ""),
+        known = _MC.get(False, {}).get("base") if nu == BIAS_RATE else None
+        s = known or mc_summary(monte_carlo(bias_rate=nu))
+        slowest = f"{slowest_exponent(nu):.3f}" if nu > 0 else "-"
+        body.append([f"{nu:g}" + (" (the design)" if nu == BIAS_RATE else ""),
                      f"{s['within']:.1f}", f"{s['feasible']:.1f}", f"{s['both']:.1f}",
                      f"{s['p95']:.2f}", f"{s['max']:.2f}", slowest])
-    return (obs.markdown_table(["bias rate mu [1/s]", "draws within 4 mm [%]",
+    return (obs.markdown_table(["bias rate nu [1/s]", "draws within 4 mm [%]",
                                 "draws with status ok [%]", "both [%]",
                                 "95th percentile of the max error [mm]", "worst [mm]",
                                 "slowest Floquet exponent, plant exact [1/s]"], body)
-            + f"\n\n({MC_DRAWS} draws, seed {MC_SEED}, as in the robustness section; mu = 0: "
+            + f"\n\n({MC_DRAWS} draws, seed {MC_SEED}, as in the robustness section; nu = 0: "
               f"no bias estimate, the design before it.)")
 
 
@@ -991,6 +991,12 @@ def monte_carlo_block(quick=False, figures=None) -> str:
                         f"{r.get('traction_max', math.nan):.2f})" for r in not_ok[:6])
     corr = {p: float(np.corrcoef(base[f"platform.{p}"][done], base["traction_max"][done])[0, 1])
             for p in MC_PARAMETERS} if done.sum() > 2 else {}
+    # the same plants under the paper's tracker given the load (its model nominal too)
+    paper = rows([{"tracker": "paper", "plant": tuple((p, r[f"platform.{p}"])
+                                                      for p in MC_PARAMETERS)}
+                  for r in not_ok], quick, converge=False)
+    paper_status = {st: sum(r["status"] == st for r in paper) for st in
+                    sorted({r["status"] for r in paper})}
     if figures is not None:
         _monte_carlo_figure(base, Path(figures) / "adaptive-monte-carlo.png")
     s = summaries["base"]
@@ -1003,7 +1009,11 @@ def monte_carlo_block(quick=False, figures=None) -> str:
             f"the largest traction use with each parameter: "
             + ", ".join(f"{p} {c:+.2f}" for p, c in corr.items())
             + f". Draws not ok ({len(not_ok)}"
-            + (", the first six" if len(not_ok) > 6 else "") + "): " + (drawn or "none") + ".")
+            + (", the first six" if len(not_ok) > 6 else "") + "): " + (drawn or "none") + "."
+            + (" The paper's tracker given the load, its model nominal too, on the same "
+               f"{len(not_ok)} plants: " + ", ".join(f"{n} {st}" for st, n in
+                                                    paper_status.items()) + "."
+               if not_ok else ""))
 
 
 def _monte_carlo_figure(result, path):
