@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "sk_runtime.h"
+#include "sk_math.h"
 
 static const char *causality_name(int c)
 {
@@ -388,7 +389,8 @@ int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, doub
             if (!isfinite(err)) {
                 err = 1e10; /* a state overflowed: a much shorter step */
             }
-            fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 10.0;
+            /* sk_pow, not libm pow: the same step sizes on every platform */
+            fac = err > 0.0 ? 0.9 * sk_pow(err, -0.2) : 10.0;
             if (err <= 1.0) {
                 memcpy(X, x5, sizeof(double) * SK_NX);
                 memcpy(k1, k7, sizeof(double) * SK_NX); /* first same as last */
