@@ -20,7 +20,7 @@ restarted at the switching instants (switch-aware), SUNDIALS CVODE (BDF, as bund
 ``fmpy.simulate_fmu(solver='CVode')`` on the exported model-exchange FMU); ours: the compiled
 engine and the Python engines at several fixed RK4 steps, and the compiled engine with its
 steps landing on the switching instants (``events='land'``), with RK4 or with Dormand-Prince
-5(4) under error control (``solver='dopri5'``, rtol 1e-4 ... 1e-11, atol = rtol / 1000). For every error level 1e-4 ... 1e-8 m
+5(4) under error control (``solver='dopri5'``, rtol 1e-3 ... 1e-11, atol = rtol / 1000). For every error level 1e-4 ... 1e-8 m
 the table gives the fastest configuration of each entry reaching it.
 """
 from __future__ import annotations
@@ -71,14 +71,17 @@ def output_times(stop: float) -> np.ndarray:
 
 
 def _positions(rhs, times, states) -> np.ndarray:
-    """The tracked point at the output points, from the states (outputs of the blocks)."""
-    from .peers import signal_index
-    where = signal_index(rhs.nodes, [POSITION])
-    out = np.empty((len(times), len(where)))
-    for k, t in enumerate(times):
-        ys, _ = rhs.outputs(t, states[:, k])
-        out[k] = [ys[i][j] for i, j in where]
-    return out
+    """The tracked point at the output points, from the states (``rhs.recorded``: the
+    platform's output function restricted to the point)."""
+    return np.array([rhs.recorded(t, states[:, k]) for k, t in enumerate(times)])
+
+
+def peer_rhs(system):
+    """The peers' right-hand side: :class:`benchmarks.peers.LoopRHS` (every block's generated
+    functions in evaluation order, only the connected outputs, Python floats), recording the
+    tracked point. Built once, outside the timed runs, like a peer's own model set-up."""
+    from .peers import LoopRHS
+    return LoopRHS(system, [POSITION])
 
 
 def saturation_events(system, rhs):
@@ -125,15 +128,15 @@ def _piece(solve, rhs, a, b, x, t_out, events):
         return np.concatenate(ts), np.concatenate(ys, axis=1), sol.y[:, -1], nfev
 
 
-def scipy_run(system, stop, method, rtol, atol, restart: bool, state_events: bool = False):
-    """solve_ivp on the loop's right-hand side, straight through or restarted at every
-    switching instant (then no step straddles a jump of the brush load), and with
-    ``state_events`` also at every onset and end of the motor saturation. Returns (positions
-    at the output points, RHS evaluations)."""
+def scipy_run(system, stop, method, rtol, atol, restart: bool, state_events: bool = False,
+              rhs=None):
+    """solve_ivp on the loop's right-hand side (``rhs``, default :func:`peer_rhs`), straight
+    through or restarted at every switching instant (then no step straddles a jump of the
+    brush load), and with ``state_events`` also at every onset and end of the motor
+    saturation. Returns (positions at the output points, RHS evaluations)."""
     from scipy.integrate import solve_ivp
 
-    from .peers import PlainRHS
-    rhs = PlainRHS(system)
+    rhs = peer_rhs(system) if rhs is None else rhs
     t_out = output_times(stop)
     edges = [0.0] + (switching_instants(system, stop) if restart else []) + [stop]
     events = None
@@ -213,9 +216,9 @@ def _engine_positions(result) -> np.ndarray:
 def configurations(stop, quick, skip=()):
     """(entry, setting, callable returning positions at the output points, repeats)."""
     system = make_system()
-    steps = [2e-3, 1e-3] if quick else [5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5]
+    steps = [2e-3, 1e-3] if quick else [1e-2, 5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5]
     py_steps = [2e-3] if quick else [2e-3, 1e-3, 5e-4]
-    rtols = [1e-6] if quick else [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
+    rtols = [1e-6] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]
     out = []
 
     def engine(name, h, events=None, solver=None):
@@ -238,6 +241,7 @@ def configurations(stop, quick, skip=()):
             continue
         for h in py_steps:
             out.append((label, f"h = {h * 1e3:g} ms", engine(name, h), 1))
+    rhs = peer_rhs(system)
     for method in ("RK45", "DOP853"):
         for restart in (False, True):
             label = f"scipy {method}" + (", switch-aware" if restart else "")
@@ -245,7 +249,7 @@ def configurations(stop, quick, skip=()):
                 continue
             for rtol in rtols:
                 out.append((label, f"rtol {rtol:g}", lambda m=method, r=rtol, rs=restart:
-                            scipy_run(make_system(), stop, m, r, r * 1e-3, rs)[0], 1))
+                            scipy_run(system, stop, m, r, r * 1e-3, rs, rhs=rhs)[0], 1))
     if "cvode" not in skip:
         out.extend(_cvode_configurations(stop, rtols))
     return out
