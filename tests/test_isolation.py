@@ -594,16 +594,17 @@ def _session_processes(sid: int) -> list:
 
 def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "sweep"
-    # enough runs that some are left when the bar appears (after cosim.progress.DELAY)
-    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:48", "--stop", 1, "--transient", 0.5,
+    # enough runs that many are left when the bar appears (after cosim.progress.DELAY): a run
+    # takes ~0.1 s, so 48 could all finish first on a quiet machine; the rest are never run
+    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:400", "--stop", 1, "--transient", 0.5,
                      "--engine", "cosim", "--workers", 2, "--batch-size", 1], out)
     run.interrupt_after(2, group=True)
     err = run.finish()
     assert "cosim sweep: interrupted:" in err
     info = json.loads((out / "sweep.json").read_text())
     rows = (out / "sweep.csv").read_text().splitlines()
-    assert info["interrupted"] is True and info["runs_planned"] == 48
-    assert 2 <= info["runs"] == len(rows) - 1 < 48
+    assert info["interrupted"] is True and info["runs_planned"] == 400
+    assert 2 <= info["runs"] == len(rows) - 1 < 400
     assert not list(out.glob("*.png"))
 
 
