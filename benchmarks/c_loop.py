@@ -25,8 +25,9 @@ def build_driver(model, folder: Path, compiler: str) -> Path:
         if name.endswith(".c"):
             generated.append(str(folder / name))
     exe = folder / "loop_driver"
-    cmd = [compiler, *build.CFLAGS, f"-I{folder}", f"-I{build.RUNTIME_DIR}",
-           *generated, *[str(build.RUNTIME_DIR / f) for f in ("sk_runtime.c", "sk_math.c")],
+    from fmu.compiled import MATH_FLAGS  # the engine's own math (the host's libm)
+    cmd = [compiler, *build.CFLAGS, *MATH_FLAGS, f"-I{folder}", f"-I{build.RUNTIME_DIR}",
+           *generated, str(build.RUNTIME_DIR / "sk_runtime.c"),
            str(HERE / "c" / "loop_driver.c"), "-o", str(exe), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:

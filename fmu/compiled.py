@@ -46,9 +46,11 @@ from .csource import ExportError
 
 log = logging.getLogger(__name__)
 
-#: sk_math.c: the generated code's math functions, the exported FMUs' own (one semantics: the
-#: compiled engine and every FMU binary compute the same bits)
-_RUNTIME_SOURCES = ("sk_runtime.c", "sk_math.c", "sk_engine.c")
+_RUNTIME_SOURCES = ("sk_runtime.c", "sk_engine.c")
+#: the engine runs where it was built: the host's libm for the generated code's math
+#: (fmu/runtime/sk_math.h), about 1.5x faster on the duct loop than the portable sk_math.c
+#: the exported FMUs carry; the two differ in the last bit of some results (docs/fmu-export.md)
+MATH_FLAGS = ("-DSK_HOST_MATH",)
 
 
 def cache_dir() -> Path:
@@ -87,7 +89,7 @@ def build_library(model: FusedModel, compiler: str) -> tuple[ctypes.CDLL, Path]:
         build.compile_shared([work / "sk_model.c", work / "sk_start_values.c",
                               *[build.RUNTIME_DIR / s for s in runtime]], work / lib_name,
                              [work, build.RUNTIME_DIR, build.INCLUDE_DIR / "fmi2",
-                              build.INCLUDE_DIR / "fmi3"], compiler)
+                              build.INCLUDE_DIR / "fmi3"], compiler, extra_flags=MATH_FLAGS)
 
     try:
         lib_path, built = build.cached_build(cache_dir() / key, lib_name, compile_into)
@@ -118,7 +120,7 @@ def _toolchain_digest(compiler: str, runtime) -> str:
     h = hashlib.sha256()
     for name in ("sk_runtime.h", "sk_math.h", "sk_dynlib.h", *runtime):
         h.update((build.RUNTIME_DIR / name).read_bytes())
-    h.update(" ".join(build.CFLAGS).encode() + _TOOLCHAINS[compiler].encode())
+    h.update(" ".join((*build.CFLAGS, *MATH_FLAGS)).encode() + _TOOLCHAINS[compiler].encode())
     return h.hexdigest()
 
 

@@ -12,6 +12,25 @@
 #ifndef SK_MATH_H
 #define SK_MATH_H
 
+#ifdef SK_HOST_MATH
+/* The in-process compiled engine (fmu/compiled.py) runs on the machine that built it: there
+ * the host's libm is the faster choice (the duct loop: 62 against 95 ms for 60 s), and its
+ * last bits are those of the Python engines. Exported FMUs never define SK_HOST_MATH. */
+#include <math.h>
+#define sk_sin sin
+#define sk_cos cos
+#define sk_tan tan
+#define sk_exp exp
+#define sk_log log
+#define sk_pow pow
+#define sk_sinh sinh
+#define sk_cosh cosh
+#define sk_tanh tanh
+#define sk_atan atan
+#define sk_atan2 atan2
+#define sk_asin asin
+#define sk_acos acos
+#else
 double sk_sin(double x);
 double sk_cos(double x);
 double sk_tan(double x);
@@ -25,5 +44,6 @@ double sk_atan(double x);
 double sk_atan2(double y, double x);
 double sk_asin(double x);
 double sk_acos(double x);
+#endif
 
 #endif
