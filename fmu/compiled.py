@@ -277,7 +277,7 @@ class CompiledEngine(Engine):
     ``solver``: None or ``'rk4'`` (default), fixed-step RK4; ``'dopri5'`` or a dict
     ``{'method': 'dopri5', 'rtol': 1e-6, 'atol': 1e-9}`` (these defaults): each macro step
     is integrated by Dormand-Prince 5(4) with error control (the local error of the
-    embedded 4th-order solution within atol + rtol |x|, RMS over the states; the step tried
+    embedded 4th-order solution within atol + rtol ``|x|``, RMS over the states; the step tried
     next is carried across macro steps), the macro step being the longest step and the
     communication grid; with ``events='land'`` it restarts at each time event."""
 

@@ -7,7 +7,7 @@ Each function is evaluated over ranges of arguments (the model's and the whole d
 by sk_math and by this machine's libm (glibc), compiled together with the C compiler. Where
 the two agree bit for bit, sk_math's error is libm's (glibc: below 1 ulp); every argument
 where they differ, and a random sample of 2,000 a range, are evaluated with mpmath at 200 bits:
-the error in ulps of the correctly rounded result's binade (|computed - exact| / ulp(exact)).
+the error in ulps of the correctly rounded result's binade (``|computed - exact| / ulp(exact)``).
 """
 from __future__ import annotations
 

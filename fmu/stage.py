@@ -46,7 +46,7 @@ def stage_source(model) -> tuple[str, int, int]:
     ``sk_derivatives_only``, number of constants, number of time functions) of a FusedModel:
     each connected part's stage functions from the code of its structure (one ``sympy.cse``
     per distinct structure: N copies of a loop cost one), re-indexed into the model's arrays;
-    the sk_ functions call them all."""
+    the ``sk_`` functions call them all."""
     C, calls = [], tuple([] for _ in _STAGE_FUNCTIONS)
     nk = ntf = 0
     for n, members in enumerate(_parts(model)):

@@ -417,7 +417,7 @@ def poles_block(quick=False) -> str:
 def regressor(estimator, t: float, v_body, a) -> tuple:
     """The regressor phi(p, t) [N per N] of the active case and its index (0 wall, 1 top),
     read from a BrushLoadEstimator block's own derivatives: with the bias at 0 a unit residual
-    e_i moves the active magnitude at w_i = lambda phi_i / |phi|^2, so phi = lambda w / |w|^2
+    e_i moves the active magnitude at w_i = lambda phi_i / ``|phi|^2``, so phi = lambda w / ``|w|^2``
     (needs lambda > 0 and t past the first half period, where one magnitude moves)."""
     rate = estimator.parameter_values()["rate"]
     x = np.array([a[0], a[1], 0.0, 0.0])
@@ -430,7 +430,7 @@ def regressor(estimator, t: float, v_body, a) -> tuple:
 
 def error_model(phi, active: int, K_: float, rate: float, bias_rate: float) -> np.ndarray:
     """A of the estimate's error dynamics z' = A z, z = (a*_wall - a_wall, a*_top - a_top, r,
-    b) [N], exact model: r' = K (e_c phi - r), e_c' = -lambda phi.(r - b) / |phi|^2 (the other
+    b) [N], exact model: r' = K (e_c phi - r), e_c' = -lambda phi.(r - b) / ``|phi|^2`` (the other
     magnitude holds), b' = nu (r - b)."""
     A = np.zeros((6, 6))
     A[2:4, active] = K_ * np.asarray(phi)
