@@ -611,8 +611,10 @@ def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_during_the_load_sweep_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "job"
+    # runs long enough (~1 s each) that the interrupt comes before all 22 are done: with 3 s
+    # each took ~0.1 s and the sweep could finish first
     run = _Sweeping(["run", "duct-cleaning", "--load-sweep", "--engine", "cosim", "--stop", 1,
-                     "--sweep-stop", 3], out)
+                     "--sweep-stop", 30], out)
     run.interrupt_after(2, group=False)
     err = run.finish()
     assert "cosim run: interrupted in the load sweep" in err
