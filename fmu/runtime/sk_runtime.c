@@ -252,6 +252,24 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
     return sk_advance_mode(m, t, h, substeps, t_end, SK_LEAN_STAGES);
 }
 
+/* 1 (and the failure recorded in m) if a state is not finite after a step ending at t_end. */
+static int check_states(SkModel *m, double t_end)
+{
+    int i;
+    for (i = 0; i < SK_NX; i++) {
+        if (!isfinite(m->X[i])) {
+            m->fail_kind = SK_FAIL_STATE;
+            m->fail_index = i;
+            m->fail_time = t_end;
+            m->fail_value = m->X[i];
+            snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s",
+                     sk_var_name[sk_x_vr[i]], m->X[i], t_end);
+            return 1;
+        }
+    }
+    return 0;
+}
+
 /* RK4 from t over h in `substeps` equal substeps, ending at t_end. Modes (bits):
    SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
    stage (the outputs at every stage; the same states bit for bit); SK_STATES_ONLY: after the
@@ -286,17 +304,7 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
             if (eval(m, tk + dt, xs, k4)) return SK_NONFINITE;
             for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
         }
-        for (i = 0; i < SK_NX; i++) {
-            if (!isfinite(X[i])) {
-                m->fail_kind = SK_FAIL_STATE;
-                m->fail_index = i;
-                m->fail_time = t_end;
-                m->fail_value = X[i];
-                snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s",
-                         sk_var_name[sk_x_vr[i]], X[i], t_end);
-                return SK_NONFINITE;
-            }
-        }
+        if (check_states(m, t_end)) return SK_NONFINITE;
         if (mode & SK_STATES_ONLY) {
             m->time = t_end;
             m->dirty = SK_DIRTY_OUTPUTS;
@@ -403,17 +411,7 @@ int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, doub
         }
         *h_next = h;
         memcpy(m->DX, k1, sizeof(double) * SK_NX);
-        for (i = 0; i < SK_NX; i++) {
-            if (!isfinite(X[i])) {
-                m->fail_kind = SK_FAIL_STATE;
-                m->fail_index = i;
-                m->fail_time = t_end;
-                m->fail_value = X[i];
-                snprintf(m->msg, sizeof m->msg, "state %s is %g at t = %.9g s",
-                         sk_var_name[sk_x_vr[i]], X[i], t_end);
-                return SK_NONFINITE;
-            }
-        }
+        if (check_states(m, t_end)) return SK_NONFINITE;
         if (mode & SK_STATES_ONLY) { /* DX is the derivative at (t_end, X): the last stage */
             m->time = t_end;
             m->dirty = SK_DIRTY_OUTPUTS;
