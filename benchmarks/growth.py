@@ -138,7 +138,8 @@ if variant == "zero-copy":
                                    int(eng.substeps), int(eng.lean), 0, 0, 1.0, 1.0,
                                    len(names), a, i,
                                    res.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cap,
-                                   ctypes.byref(rows), ctypes.byref(fail_t), FLUSH())
+                                   ctypes.byref(rows), ctypes.byref(fail_t), FLUSH(),
+                                   None)
         eng.lib.sk_engine_free(h)
         assert st == 0
         return res[:rows.value]

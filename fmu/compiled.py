@@ -43,6 +43,7 @@ from cosim.progress import watch as progress_watch
 from . import build, nesting
 from .codegen import ARRAY_CODE, FusedModel
 from .csource import ExportError
+from .stage import STAGE_CUT, stage_cut_source
 
 log = logging.getLogger(__name__)
 
@@ -76,33 +77,45 @@ def build_library(model: FusedModel, compiler: str) -> tuple[ctypes.CDLL, Path]:
     written is replaced by a private temporary one, with a warning."""
     sources = model.sources(values=False)  # values are passed at run time
     runtime = _runtime_sources(bool(model.nested))
+    lib_path = _cached_library(model.name, sources, ("sk_model.c", "sk_start_values.c"),
+                               runtime, compiler, "engine", cache_dir())
+    return _load(lib_path, model.name,
+                 [model.NP, model.NX, model.NU, model.NY, len(model.variables)]), lib_path
+
+
+def _cached_library(name: str, sources: dict, compiled: tuple, runtime: tuple, compiler: str,
+                    stem: str, root: Path) -> Path:
+    """The path of the library ``stem`` built from the files ``sources`` (file name -> text;
+    those named in ``compiled`` are compiled, with the runtime files ``runtime``), cached
+    in a folder of ``root`` named by a hash of the sources and the toolchain
+    (:func:`fmu.build.cached_build`); a cache folder that cannot be written is replaced by a
+    private temporary one, with a warning. ``name``: the model's, for the log."""
     h = hashlib.sha256()
-    for name in sorted(sources):
-        h.update(name.encode() + b"\0" + sources[name].encode() + b"\0")
+    for fname in sorted(sources):
+        h.update(fname.encode() + b"\0" + sources[fname].encode() + b"\0")
     h.update(_toolchain_digest(compiler, runtime).encode())
     key = h.hexdigest()[:24]
-    lib_name = "engine" + build.shared_library_suffix()
+    lib_name = stem + build.shared_library_suffix()
 
     def compile_into(work: Path) -> None:
-        for name, text in sources.items():
-            (work / name).write_text(text)
-        build.compile_shared([work / "sk_model.c", work / "sk_start_values.c",
+        for fname, text in sources.items():
+            (work / fname).write_text(text)
+        build.compile_shared([*(work / f for f in compiled),
                               *[build.RUNTIME_DIR / s for s in runtime]], work / lib_name,
                              [work, build.RUNTIME_DIR, build.INCLUDE_DIR / "fmi2",
                               build.INCLUDE_DIR / "fmi3"], compiler, extra_flags=MATH_FLAGS)
 
     try:
-        lib_path, built = build.cached_build(cache_dir() / key, lib_name, compile_into)
+        lib_path, built = build.cached_build(root / key, lib_name, compile_into)
     except OSError as err:
         private = _private_cache()
         log.warning("%s: the engine cache %s cannot be written (%s); using the private "
                     "temporary cache %s (set SKIDSTEER_CACHE to a writable folder)",
-                    model.name, cache_dir(), err, private)
+                    name, root, err, private)
         lib_path, built = build.cached_build(private / key, lib_name, compile_into)
     if built:
-        log.info("compiled %s into %s", model.name, lib_path)
-    return _load(lib_path, model.name,
-                 [model.NP, model.NX, model.NU, model.NY, len(model.variables)]), lib_path
+        log.info("compiled %s into %s", name, lib_path)
+    return lib_path
 
 
 def _runtime_sources(nested: bool) -> tuple:
@@ -157,7 +170,7 @@ def _declare(lib):
     lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
     D = ctypes.c_double
     lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, I, I, D, D, I, ip, ip, dp, LL, llp, dp,
-                                  FLUSH]
+                                  FLUSH, P]
     lib.sk_engine_run.restype = I
     lib.sk_engine_tick_bits.restype = I
     lib.sk_engine_nest_open.argtypes = [P, ctypes.c_char_p, I]
@@ -174,12 +187,15 @@ class CompiledModel:
     each run loads the parameters and fixed inputs of its own system."""
 
     def __init__(self, system, compiler: str):
+        self.compiler = compiler
+        self._cuts: dict = {}  # recorded outputs -> (loaded library, SkStageFn address) or None
         index = _index_entry(system, compiler)
         if index is not None and self._from_index(index, system.name):
             return
         model = FusedModel(system, exposed_inputs=[])
         self.name = model.name
         self.lib, lib_path = build_library(model, compiler)
+        self.lib_path = lib_path
         self.NP, self.NX, self.NU, self.NY = model.NP, model.NX, model.NU, model.NY
         self.n_variables = len(model.variables)
         self.p_step, self.p_max_substeps = model.p_step, model.p_max_substeps
@@ -225,12 +241,45 @@ class CompiledModel:
             self.fixed_p = {int(j): int(p) for j, p in data["fixed_p"]}
             self.lib = _load(lib_path, name, [self.NP, self.NX, self.NU, self.NY,
                                                self.n_variables])
+            self.lib_path = lib_path
         except (ValueError, KeyError, TypeError, OSError, build.BuildError) as err:
             log.warning("%s: the engine index entry %s is unusable (%s); generating the C "
                         "again", name, index.folder, err)
             return False
         self.name, self.nested, self.nest_dir = name, (), None
         return True
+
+
+    def stage_cut(self, outputs) -> "int | None":
+        """The address of the model's stage cut to the state derivatives and the outputs
+        ``outputs`` (Y indices; an SkStageFn, :func:`fmu.stage.stage_cut_source`), built
+        once per selection into a library of its own from the engine library's sk_model.c
+        (cached on disk in the engine library's folder, under ``cuts/``) and kept with this
+        model; None (the
+        whole stage at the output points) for a model nesting FMUs or when the source is
+        not there (logged)."""
+        key = tuple(sorted(set(outputs)))
+        if key not in self._cuts:
+            self._cuts[key] = None if self.nested else self._build_cut(key)
+        cut = self._cuts[key]
+        return None if cut is None else cut[1]
+
+    def _build_cut(self, outputs: tuple):
+        folder = self.lib_path.parent
+        try:
+            model_c = (folder / "sk_model.c").read_text()
+            header = (folder / "sk_model.h").read_text()
+            sources = {"sk_stage_cut.c": stage_cut_source(model_c, outputs),
+                       "sk_model.h": header}
+            # beside the engine library whose source it is cut from
+            lib_path = _cached_library(self.name, sources, ("sk_stage_cut.c",), (),
+                                       self.compiler, "stage_cut", folder / "cuts")
+            lib = ctypes.CDLL(str(lib_path))
+        except (OSError, ValueError, build.BuildError) as err:
+            log.warning("%s: no stage cut to the recorded outputs (%s); the whole stage "
+                        "is evaluated at the output points", self.name, err)
+            return None
+        return lib, ctypes.cast(getattr(lib, STAGE_CUT), ctypes.c_void_p).value
 
 
 def _index_entry(system, compiler: str):
@@ -263,10 +312,14 @@ class CompiledEngine(Engine):
     the system's plan and stays with it (:class:`CompiledModel`).
 
     ``lean`` (default True): the RK4 stages evaluate the state derivatives alone
-    (``sk_derivatives_only``: the outputs that feed them) and all outputs are evaluated at
-    the output points only; the states and the recorded values are those of ``lean=False``
-    (the whole stage at every RK4 stage and every step) bit for bit. An output that feeds no
-    derivative is checked for non-finite values at the output points only.
+    (``sk_derivatives_only``: the outputs that feed them) and the outputs are evaluated at
+    the output points only; with RK4 and a record that leaves some output out, only the
+    recorded ones there (the stage cut to the derivatives and them,
+    :meth:`CompiledModel.stage_cut`), and all of them at the start, at the stop and at the
+    first output point at least 1000 steps after the last such. The states and the recorded
+    values are those of ``lean=False`` (the whole stage at every RK4 stage and every step)
+    bit for bit. An output that feeds no derivative is checked for non-finite values where
+    it is evaluated: at those output points (a recorded one: at every output point).
 
     ``events``: None (default), fixed steps whatever the blocks' time events; ``'land'``: each
     step is split at the blocks' declared time events (``eq.next_event``, e.g. the brush's
@@ -416,6 +469,7 @@ class CompiledEngine(Engine):
                 self._open_nested(handle)
             a = (ctypes.c_int * max(len(arrays), 1))(*arrays)
             i = (ctypes.c_int * max(len(indices), 1))(*indices)
+            cut = self.stage_cut(arrays, indices)
             every = clock.output_ticks / clock.D  # the C loop counts its rows in *rows
             stop_watch = progress_watch(lambda: min(clock.start + (rows.value - 1) * every,
                                                     clock.stop) if rows.value else None, progress)
@@ -425,7 +479,7 @@ class CompiledEngine(Engine):
                 int(self.solver["method"] == "dopri5"), self.solver["rtol"],
                 self.solver["atol"], len(names), a, i,
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
-                ctypes.byref(rows), ctypes.byref(fail_t), flush)
+                ctypes.byref(rows), ctypes.byref(fail_t), flush, cut)
             stop_watch()  # the call returns a status, it does not raise
             if writer is not None:
                 result = writer.close(out[:rows.value] if not flush_error else None)
@@ -446,6 +500,18 @@ class CompiledEngine(Engine):
             self.lib.sk_engine_free(handle)
             if writer is not None:
                 writer.close()  # an early failure: the file stays a valid (empty) result
+
+    def stage_cut(self, arrays, indices):
+        """The address of the SkStageFn the C loop evaluates at the output points instead
+        of the whole stage (the derivatives and the outputs recorded by ``arrays`` and
+        ``indices``, as :meth:`record_plan` gives them), or None: RK4 with lean stages
+        only, and only when some output is not recorded."""
+        cm = self.compiled
+        outputs = {i for a, i in zip(arrays, indices) if a == ARRAY_CODE["Y"]}
+        if not self.lean or self.solver["method"] != "rk4" or cm.nested or \
+                len(outputs) >= cm.NY:
+            return None
+        return cm.stage_cut(outputs)
 
     def _open_nested(self, handle):
         """Load and instantiate the nested FMUs (the instances live as long as the handle)."""

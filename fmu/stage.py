@@ -66,6 +66,60 @@ def stage_source(model) -> tuple[str, int, int]:
 
 
 
+#: a part's stage function in the text stage_source writes, and the lines of its body
+_PART_STAGE = re.compile(r"^static void part(\d+)_stage\(.*?\)\n\{\n(.*?)^\}$", re.S | re.M)
+_LOCAL = re.compile(r"^    const double (\w+) = (.*);$")
+_STORE = re.compile(r"^    (Y|U|DX)\[(\d+)\] = (.*);$")
+_NAME = re.compile(r"\b[A-Za-z_]\w*\b")
+
+#: the name of the function stage_cut_source writes (SkStageFn, fmu/runtime/sk_runtime.h)
+STAGE_CUT = "sk_stage_cut_fn"
+
+
+def stage_cut_source(model_c: str, outputs) -> str:
+    """C of ``sk_stage_cut_fn(t, X, U, Y, P, K, TF, DX)`` (an SkStageFn): the state
+    derivatives and the outputs ``Y[i]``, i in ``outputs``, from the text ``model_c`` of the
+    model's sk_model.c: each connected part's stage lines that those stores need, in the
+    stage's order, and nothing else (no other output, no connected input). The lines are the
+    stage's own (the one elimination, not a new one restricted to the outputs, whose trees
+    could round differently), so the values are sk_stage's bit for bit. The text is a
+    translation unit of its own: the model's preamble (includes, constants) and the
+    function, exported."""
+    wanted = {int(i) for i in outputs}
+    preamble = model_c[:model_c.index("\n/* ---- ")]
+    blocks = []
+    for m in _PART_STAGE.finditer(model_c):
+        locals_, stores = {}, []
+        for line in m[2].splitlines():
+            if (d := _LOCAL.match(line)):
+                locals_[d[1]] = line
+            elif (st := _STORE.match(line)) and (st[1] == "DX" or st[1] == "Y" and
+                                                    int(st[2]) in wanted):
+                stores.append((line, st[3]))
+        needed, todo = set(), [n for _, e in stores for n in _NAME.findall(e)]
+        while todo:
+            name = todo.pop()
+            if name in locals_ and name not in needed:
+                needed.add(name)
+                todo += _NAME.findall(_LOCAL.match(locals_[name])[2])
+        if stores:
+            blocks += [f"    {{ /* connected part {m[1]} */",
+                       *("    " + line for n, line in locals_.items() if n in needed),
+                       *("    " + line for line, _ in stores), "    }"]
+    args = "t, X, U, Y, P, K, TF, DX"
+    return "\n".join([
+        preamble, "",
+        "#if defined(_WIN32)", "#define SK_CUT_API __declspec(dllexport)", "#else",
+        '#define SK_CUT_API __attribute__((visibility("default")))', "#endif", "",
+        f"/* the state derivatives and the outputs {sorted(wanted)} at (t, X): sk_stage's "
+        f"lines they need */",
+        f"SK_CUT_API void {STAGE_CUT}(double t, const double *X, const double *U, double *Y, "
+        f"const double *P, const double *K, const double *TF, double *DX);",
+        f"SK_CUT_API void {STAGE_CUT}(double t, const double *X, const double *U, double *Y, "
+        f"const double *P, const double *K, const double *TF, double *DX)",
+        "{", *blocks, _unused(args), "}", ""])
+
+
 #: the stage functions of a model (sk_<name>) and of each connected part (part<n>_<name>)
 _STAGE_FUNCTIONS = (
     ("constants", "const double *P, double *K", "P, K"),
@@ -407,4 +461,4 @@ def _dependency_order(values: dict, roots: Sequence[sp.Expr]) -> list:
     return order
 
 
-__all__ = ["stage_source"]
+__all__ = ["STAGE_CUT", "stage_cut_source", "stage_source"]

@@ -150,3 +150,110 @@ def test_shared_calls_change_no_bit(monkeypatch):
         reference = CompiledEngine(system, lean=False)
         reference.lib, _ = build_library(model, build.find_compiler())
         assert_bits(result, reference.run(0.0, 6.0, 1e-3))
+
+
+# ---- the stage cut to the recorded outputs at the output points (CompiledModel.stage_cut) ----
+
+BENCHMARK_RECORD = ["platform.position", "platform.heading", "platform.v_body", "motor.tau"]
+
+
+def test_stage_cut_source_is_the_stage_cut_to_the_recorded_outputs():
+    from fmu.stage import STAGE_CUT, stage_cut_source
+    source = FusedModel(duct_cleaning("reproduction"), exposed_inputs=[]).sources()["sk_model.c"]
+    stage = _function(source, "stage")
+    cut = re.search(rf"void {STAGE_CUT}\(.*?\)\n\{{\n.*?\n}}\n", stage_cut_source(source, [29, 33]),
+                    re.S)[0]
+    assert not re.search(r"\bU\[\d+\] =", cut)
+    assert re.findall(r"\bY\[(\d+)\] =", cut) == ["29", "33"]
+    assert len(re.findall(r"\bDX\[\d+\] =", cut)) == 6
+    stage_lines = {ln.strip() for ln in stage.splitlines()}
+    body = [ln.strip() for ln in cut.splitlines() if ln.strip().startswith(("const double",
+                                                                            "DX[", "Y["))]
+    assert body and all(ln in stage_lines for ln in body)  # the stage's own lines only
+    assert "sqrt(" not in cut  # the brush force magnitudes: neither recorded nor needed
+    # the motor torques need the derivatives' lines and no more: the cut is those lines
+    lean = _function(source, "derivatives_only")
+    assert {ln for ln in body if ln.startswith("const")} == \
+        {ln.strip() for ln in lean.splitlines() if ln.strip().startswith("const double")}
+
+
+@pytest.mark.parametrize("every", [1e-3, 7e-3])
+def test_cut_outputs_equal_whole_stages_bit_for_bit(every):
+    system = duct_cleaning("reproduction")
+    engine = CompiledEngine(system)
+    names, arrays, indices = engine.record_plan(BENCHMARK_RECORD)
+    y = [i for a, i in zip(arrays, indices) if a == 3]
+    assert len(y) == 7 and engine.compiled.stage_cut(y) is not None  # the cut is used
+    lean, full = both(system, 0.0, 3.0, 1e-3, every, record=BENCHMARK_RECORD)
+    assert_bits(lean, full)
+    # a record of outputs that feed no derivative (the tracking error, the brush's contact
+    # case, a traction monitor) and one state; the steps landing on the brush's switches
+    record = ["tracker.error", "brush.contact_case", "platform.traction_use", "platform.X"]
+    lean, full = [CompiledEngine(system, lean=lean, events="land").run(
+        0.0, 3.0, 1e-3, every, record=record) for lean in (True, False)]
+    assert_bits(lean, full)
+
+
+def test_cut_outputs_second_system_bit_for_bit():
+    system = duct_cleaning("reproduction", tracker="observer", motor_lag=True, substeps=3)
+    assert_bits(*both(system, 0.0, 3.0, 2e-3, record=["platform.z", "observer.load_estimate"]))
+
+
+def test_record_of_everything_takes_the_whole_stage():
+    system = duct_cleaning("reproduction")
+    engine = CompiledEngine(system)
+    names, arrays, indices = engine.record_plan(None)
+    assert len({i for a, i in zip(arrays, indices) if a == 3}) == engine.compiled.NY
+    assert engine.stage_cut(arrays, indices) is None
+    some = engine.record_plan(BENCHMARK_RECORD)[1:]
+    assert engine.stage_cut(*some) is not None
+    # the whole stage also for the reference loop and for DOPRI5 (its outputs come after
+    # its last stage, which is the derivatives' own)
+    assert CompiledEngine(system, lean=False).stage_cut(*some) is None
+    assert CompiledEngine(system, solver="dopri5").stage_cut(*some) is None
+    assert_bits(*both(system, 0.0, 0.5, 1e-3))
+
+
+class Root(Block):
+    """r = sqrt(t0 - t): NaN after t0 [s]; it feeds nothing."""
+
+    def declare(self, eq):
+        import sympy as sp
+        t0 = eq.parameter("t0", 0.55, "s")
+        x = eq.state("x", 1, "1", start=0.0)
+        eq.der(x, 1.0)
+        eq.output("r", sp.sqrt(t0 - eq.time) + 0 * x)
+        eq.output("position", x)
+
+
+def _root_system(t0):
+    s = System("root")
+    s.add(Root("a", t0=t0))
+    return s
+
+
+def test_non_finite_recorded_output_is_named_at_the_output_point():
+    errors = []
+    for lean in (True, False):
+        with pytest.raises(NonFiniteError) as info:
+            CompiledEngine(_root_system(0.55), lean=lean).run(0.0, 1.0, 0.1,
+                                                              record=["a.r"])
+        errors.append(info.value)
+    for err in errors:  # the whole stage names it; 0.6 s: the first stage after 0.55 s
+        assert re.search(r"a\.r is -?nan at t = 0\.6 s", str(err)), str(err)
+        assert err.component == "a"
+    assert_bits(errors[0].result, errors[1].result)
+    assert len(errors[0].result) == 6  # 0 ... 0.5 s
+
+
+def test_non_finite_output_neither_recorded_nor_feeding_is_found_by_the_whole_stage():
+    # output every step, the state alone recorded: the whole stage runs at the first output
+    # point 1000 steps after the start (t = 1 s), which finds the NaN of 0.5005 s on
+    with pytest.raises(NonFiniteError) as info:
+        CompiledEngine(_root_system(0.5005)).run(0.0, 3.0, 1e-3, record=["a.position"])
+    assert re.search(r"a\.r is -?nan at t = 1 s", str(info.value)), str(info.value)
+    assert len(info.value.result) == 1000  # 0 ... 0.999 s kept
+    # a run shorter than that: found at the stop
+    with pytest.raises(NonFiniteError) as info:
+        CompiledEngine(_root_system(0.5005)).run(0.0, 0.8, 1e-3, record=["a.position"])
+    assert re.search(r"a\.r is -?nan at t = 0\.8 s", str(info.value)), str(info.value)

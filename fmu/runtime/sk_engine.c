@@ -259,7 +259,7 @@ static int advance_landing(SkModel *m, Solver *solver, double t, double h, int s
    rows before the failure are kept). `lean` nonzero: the RK4 stages evaluate the state
    derivatives alone and the outputs are evaluated at the output points only (the same
    states and recorded values bit for bit; an output that feeds no derivative is checked for
-   non-finite values at the output points); 0: the whole stage at every RK4 stage and every
+   non-finite values where it is evaluated, see `cut`); 0: the whole stage at every RK4 stage and every
    step (the reference the tests compare with). `land` nonzero: the steps are split at the
    blocks' time events (advance_landing). `dopri5` nonzero: each macro step is integrated by
    Dormand-Prince 5(4) with error control (rtol, atol; sk_dopri5) instead of RK4. */
@@ -269,12 +269,41 @@ static int advance_landing(SkModel *m, Solver *solver, double t, double h, int s
    an error. */
 typedef int (*sk_flush_fn)(long long rows);
 
+/* `cut` (may be NULL; used with lean RK4 stages and without nested FMUs): sk_stage cut to
+   the state derivatives and the recorded outputs (fmu/stage.py stage_cut_source), evaluated
+   at the output points instead of the whole stage, the same bits. The whole stage still
+   runs at the start, at the stop and at the first output point at least SK_WHOLE_STAGE_EVERY
+   steps after the last one, so that an output neither recorded nor feeding a derivative is
+   still checked for non-finite values there. */
+#define SK_WHOLE_STAGE_EVERY 1000
+
+#if SK_NFMU == 0
+/* the outputs at an output point by the cut: DX and the recorded outputs; if one is not
+   finite, the whole stage, which names the first non-finite output in the plan's order */
+static int cut_outputs(SkModel *m, SkStageFn cut, int n_rec, const int *rec_array,
+                       const int *rec_index)
+{
+    double s = 0.0;
+    int i;
+    sk_stage_cut(m, cut);
+    for (i = 0; i < SK_NX; i++)
+        s += m->DX[i];
+    for (i = 0; i < n_rec; i++)
+        if (rec_array[i] == SK_ARRAY_Y)
+            s += m->Y[rec_index[i]];
+    if (isfinite(s)) /* a sum with a NaN or an infinity in it is never finite */
+        return SK_OK;
+    m->dirty = 1;
+    return sk_refresh(m);
+}
+#endif
+
 SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_steps,
                                 long long output_every, int substeps, int lean, int land,
                                 int dopri5, double rtol, double atol, int n_rec,
                                 const int *rec_array, const int *rec_index, double *out,
                                 long long capacity, long long *rows, double *fail_step_time,
-                                sk_flush_fn flush)
+                                sk_flush_fn flush, SkStageFn cut)
 {
     const sk_tick start = tick_of(ticks), stop = tick_of(ticks + 2), step = tick_of(ticks + 4),
         D = tick_of(ticks + 6);
@@ -282,7 +311,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     sk_tick tick = start;
     double t = tick_time(start, D), t_next, te_cache = -HUGE_VAL;
     Solver solver;
-    long long k;
+    long long k, whole_at = 0; /* the step after which the whole stage ran last */
     int status;
     *rows = 0;
     *fail_step_time = t;
@@ -318,7 +347,10 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         t_next = tick_time(next, D);
         *fail_step_time = t;
         const double h = last ? tick_time(next - tick, D) : h_full;
-        const int mode = !lean ? 0 : output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY;
+        const int by_cut = cut && lean && !dopri5 && output && !last &&
+            k - whole_at < SK_WHOLE_STAGE_EVERY;
+        const int mode = !lean ? 0 : !output ? SK_LEAN_STAGES | SK_STATES_ONLY :
+            by_cut ? SK_LEAN_STAGES | SK_NO_OUTPUTS : SK_LEAN_STAGES;
 #if SK_NFMU == 0
         if (land)
             status = advance_landing(m, &solver, t, h, substeps, t_next, mode, &te_cache);
@@ -327,11 +359,17 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         else
 #else
         (void)land; (void)te_cache; /* the Python side refuses land and dopri5 with nested */
-        (void)solver;               /* FMUs */
+        (void)solver;               /* FMUs, and passes no cut */
 #endif
             status = sk_advance_mode(m, t, h, substeps, t_next, mode);
+#if SK_NFMU == 0
+        if (status == SK_OK && by_cut)
+            status = cut_outputs(m, cut, n_rec, rec_array, rec_index);
+#endif
         if (status != SK_OK)
             return status;
+        if (output && !by_cut)
+            whole_at = k;
         if (output) {
             if (*rows >= capacity) {
                 if (!flush) {

@@ -98,12 +98,17 @@ static int check_outputs(SkModel *m, double t)
    SK_NONFINITE if an output is not finite. The time functions are those of the last stage if
    it was at the same t (RK4's two midpoint stages; its last stage and the refresh after the
    step, often). */
-static int stage(SkModel *m, double t, const double *x, double *dx)
+static void time_functions_at(SkModel *m, double t)
 {
     if (t != m->tf_time) { /* also when tf_time is NaN: none yet */
         sk_time_functions(t, m->P, m->K, m->TF);
         m->tf_time = t;
     }
+}
+
+static int stage(SkModel *m, double t, const double *x, double *dx)
+{
+    time_functions_at(m, t);
     sk_stage(t, x, m->U, m->Y, m->P, m->K, m->TF, dx);
     return check_outputs(m, t);
 }
@@ -117,10 +122,7 @@ static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
 {
     double s0 = 0.0, s1 = 0.0;
     int i = 0;
-    if (t != m->tf_time) {
-        sk_time_functions(t, m->P, m->K, m->TF);
-        m->tf_time = t;
-    }
+    time_functions_at(m, t);
     sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
     for (; i + 2 <= SK_NX; i += 2) {
         s0 += dx[i]; s1 += dx[i + 1];
@@ -130,6 +132,18 @@ static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
     if (isfinite(s0 + s1))
         return SK_OK;
     return stage(m, t, x, dx);
+}
+
+/* The derivatives and the outputs that `cut` evaluates (a stage cut, SkStageFn: the lines of
+   sk_stage they need, the same bits) at (m->time, X); the other outputs and the connected
+   inputs are left stale (m->dirty = SK_DIRTY_OUTPUTS: DX holds the derivatives). The caller
+   checks what it reads and evaluates the whole stage (sk_refresh with m->dirty = 1) to
+   report a non-finite value as the stage reports it. */
+void sk_stage_cut(SkModel *m, SkStageFn cut)
+{
+    time_functions_at(m, m->time);
+    cut(m->time, m->X, m->U, m->Y, m->P, m->K, m->TF, m->DX);
+    m->dirty = SK_DIRTY_OUTPUTS;
 }
 #endif
 
@@ -274,7 +288,9 @@ static int check_states(SkModel *m, double t_end)
    SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
    stage (the outputs at every stage; the same states bit for bit); SK_STATES_ONLY: after the
    step only the derivatives at (t_end, X) are evaluated (the next step's first stage), the
-   outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point. */
+   outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point;
+   SK_NO_OUTPUTS (without SK_STATES_ONLY): nothing after the step (m->dirty = 1), the caller
+   evaluates the derivatives and the outputs it needs there (sk_stage_cut). */
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
 {
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
@@ -313,6 +329,8 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
     }
     m->time = t_end; /* the caller's exact end time, not t + h rounded */
     m->dirty = 1;
+    if (mode & SK_NO_OUTPUTS) /* the caller evaluates them (sk_stage_cut) */
+        return SK_OK;
     return sk_refresh(m);
 }
 

@@ -39,6 +39,8 @@ static inline int sk_same(double a, double b)
 /* modes of sk_advance_mode (bits) */
 #define SK_LEAN_STAGES 1    /* RK4 stages no one reads the outputs of: derivatives only */
 #define SK_STATES_ONLY 2    /* after the step, the derivatives only (outputs left stale) */
+#define SK_NO_OUTPUTS 4     /* after the step nothing (RK4 only): the caller evaluates the
+                               derivatives and outputs at the step's end (sk_stage_cut) */
 
 /* which value failed: an output (index into Y) or a state (index into X) */
 #define SK_FAIL_OUTPUT 1
@@ -114,6 +116,11 @@ void sk_stage(double t, const double *X, double *U, double *Y, const double *P, 
 void sk_derivatives_only(double t, const double *X, const double *U, const double *P,
                          const double *K, const double *TF, double *DX);
 void sk_start(const double *P, double *X, double *U);
+/* sk_stage cut to the state derivatives and some outputs, no U stores (the lines of sk_stage
+   they need: the same bits): generated per recorded selection (fmu/stage.py stage_cut_source)
+   into a library of its own, whose function the compiled engine is handed */
+typedef void (*SkStageFn)(double t, const double *X, const double *U, double *Y,
+                          const double *P, const double *K, const double *TF, double *DX);
 /* the earliest time event of the blocks strictly after t [s], HUGE_VAL if none */
 double sk_next_event(double t, const double *P);
 void sk_directional(double t, const double *X, double *U, const double *P, const double *Y,
@@ -133,6 +140,7 @@ int sk_reset(SkModel *m); /* fmiReset: defaults back, nested FMUs reset */
 int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
+void sk_stage_cut(SkModel *m, SkStageFn cut);
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
 int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
