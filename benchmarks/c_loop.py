@@ -17,10 +17,15 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def build_driver(model, folder: Path, compiler: str) -> Path:
+def build_driver(model, folder: Path, compiler: str, outputs=()) -> Path:
+    """The driver over ``model``'s C, with the stage cut to the recorded ``outputs`` (Y
+    indices) at the output points, as the engine runs it."""
     from fmu import build
+    from fmu.stage import stage_cut_source
+    sources = model.sources()
+    sources["sk_stage_cut.c"] = stage_cut_source(sources["sk_model.c"], outputs)
     generated = []
-    for name, text in model.sources().items():
+    for name, text in sources.items():
         (folder / name).write_text(text)
         if name.endswith(".c"):
             generated.append(str(folder / name))
@@ -58,7 +63,8 @@ def run_c_loop(system, record, start, stop, step, output_interval, repeats=3):
     with tempfile.TemporaryDirectory(prefix="sk_cloop_") as tmp:
         folder = Path(tmp)
         # the C the engine runs: the same FusedModel of the system's plan
-        exe = build_driver(FusedModel(system, exposed_inputs=[]), folder, compiler)
+        exe = build_driver(FusedModel(system, exposed_inputs=[]), folder, compiler,
+                           [i for a, i in zip(arrays, indices) if a == ARRAY_CODE["Y"]])
         np.concatenate([P, U]).astype(np.float64).tofile(folder / "values.bin")
         spec = [clock.start_tick, clock.stop_tick, clock.step_ticks, clock.output_ticks, clock.D,
                 int(engine.substeps), int(repeats), len(names)]

@@ -39,10 +39,16 @@ class BuildError(RuntimeError):
 
 
 def find_compiler() -> Optional[str]:
-    """The C compiler to use: $CC, else cc, gcc or clang on PATH; None if there is none."""
-    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
-    for name in candidates:
-        path = shutil.which(name.split()[0])
+    """The C compiler to use: $CC, else cc, gcc or clang on PATH; None if there is none.
+    Searched once per value of $CC and $PATH (a search costs more than a short compiled run
+    of ``System.simulate``)."""
+    return _find_compiler(os.environ.get("CC") or "", os.environ.get("PATH"))
+
+
+@lru_cache(maxsize=8)
+def _find_compiler(cc: str, search_path: Optional[str]) -> Optional[str]:
+    for name in [cc] if cc else ["cc", "gcc", "clang"]:
+        path = shutil.which(name.split()[0], path=search_path)
         if path:
             return path
     return None

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import functools
 import hashlib
 import json
 import logging
@@ -438,7 +439,7 @@ class CompiledEngine(Engine):
 
     def run(self, start, stop, step, output_interval=None, record=None, progress=None,
             stream_to=None):
-        clock = Clock(start, stop, step, output_interval)
+        clock = _clock(start, stop, step, output_interval)
         clock.check_width(self.lib.sk_engine_tick_bits(), "compiled")
         names, arrays, indices = self.record_plan(record)
         capacity = clock.n_outputs()
@@ -547,6 +548,20 @@ class CompiledEngine(Engine):
                                   time=t.value, component=component)
         return SimulationError(f"{self.system.name} (compiled): {message} at t = "
                                f"{step_time:.9g} s", result=result, time=step_time)
+
+
+@functools.lru_cache(maxsize=32, typed=True)  # typed: 1 and 1.0 are two keys
+def _cached_clock(start, stop, step, output_interval) -> Clock:
+    return Clock(start, stop, step, output_interval)
+
+
+def _clock(start, stop, step, output_interval) -> Clock:
+    """The Clock of a run's times, built once per distinct tuple of them (its exact
+    fractions cost about as much as 0.2 s of simulated time; nothing changes a Clock)."""
+    try:
+        return _cached_clock(start, stop, step, output_interval)
+    except TypeError:  # an unhashable value: the Clock names what is wrong with it
+        return Clock(start, stop, step, output_interval)
 
 
 def tick_words(clock: Clock):

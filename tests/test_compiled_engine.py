@@ -392,3 +392,36 @@ def test_read_only_cache_folder_falls_back_to_a_private_one(tmp_path, monkeypatc
         assert r["r.y"][-1] == pytest.approx(1.0) and "private temporary cache" in caplog.text
     finally:
         os.chmod(cache / "compiled", 0o755)
+
+
+def test_compiler_search_follows_cc_and_path(tmp_path, monkeypatch):
+    """find_compiler is searched once per value of $CC and $PATH: a change of either is
+    seen at the next call."""
+    fake = tmp_path / "my-cc"
+    fake.write_text("#!/bin/sh\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    assert build.find_compiler() == str(fake)
+    monkeypatch.setenv("CC", "no-such-compiler-here")
+    assert build.find_compiler() is None
+    monkeypatch.delenv("CC")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, gcc or clang there
+    assert build.find_compiler() is None
+    (tmp_path / "gcc").symlink_to(fake)
+    monkeypatch.setenv("PATH", str(tmp_path) + os.pathsep)  # another value: searched again
+    assert build.find_compiler() == str(tmp_path / "gcc")
+
+
+def test_repeated_runs_with_other_times_and_bad_times():
+    """The engine's clock per distinct (start, stop, step, output interval): other times give
+    other rows; bad ones (unhashable too) the clock's own error, before the run."""
+    engine = CompiledEngine(duct_cleaning("reproduction"))
+    a = engine.run(0.0, 0.1, 1e-3, record=["platform.X"])
+    b = engine.run(0.0, 0.1, 1e-3, 2e-3, record=["platform.X"])
+    c = engine.run(0, 0.1, 1e-3, record=["platform.X"])  # int start: the same clock's times
+    assert len(a) == 101 and len(b) == 51
+    assert np.array_equal(a["time"], c["time"]) and np.array_equal(a["time"][::2], b["time"])
+    with pytest.raises(ClockError, match="multiple of the step"):
+        engine.run(0.0, 0.1, 1e-3, 1.5e-3)
+    with pytest.raises(ClockError, match="stop time must be a number"):
+        engine.run(0.0, [0.1], 1e-3)

@@ -257,3 +257,15 @@ def test_non_finite_output_neither_recorded_nor_feeding_is_found_by_the_whole_st
     with pytest.raises(NonFiniteError) as info:
         CompiledEngine(_root_system(0.5005)).run(0.0, 0.8, 1e-3, record=["a.position"])
     assert re.search(r"a\.r is -?nan at t = 0\.8 s", str(info.value)), str(info.value)
+
+
+def test_c_loop_limit_runs_the_engines_code_bit_for_bit():
+    """benchmarks case 1b's C loop (c/loop_driver.c over the generated C and the stage cut)
+    records what the engine records."""
+    from benchmarks.c_loop import run_c_loop
+    system = duct_cleaning("reproduction")
+    _, data = run_c_loop(system, BENCHMARK_RECORD, 0.0, 2.0, 1e-3, 1e-3, repeats=1)
+    result = CompiledEngine(system).run(0.0, 2.0, 1e-3, record=BENCHMARK_RECORD)
+    engine = np.column_stack([result[n] for n in result.dtype.names[1:]])
+    assert data.shape == engine.shape == (2001, 7)
+    assert np.array_equal(data.view(np.uint64), engine.view(np.uint64))

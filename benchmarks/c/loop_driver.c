@@ -1,6 +1,8 @@
 /* The limit of case 1: the compiled engine's generated step function (sk_model.c + the
    runtime's sk_advance_mode, the very code engine='compiled' runs: derivatives alone in the
-   RK4 stages, outputs at the output points) driven by a C loop, no Python.
+   RK4 stages, outputs at the output points: the stage cut to the derivatives and the
+   recorded outputs, sk_stage_cut.c, and the whole stage at the start, the stop and once per
+   SK_WHOLE_STAGE_EVERY steps, as fmu/runtime/sk_engine.c) driven by a C loop, no Python.
 
    usage: loop_driver values.bin spec.txt out.bin
    values.bin: NP doubles (parameters) then NU doubles (inputs, fixed part), as the engine
@@ -9,12 +11,18 @@
    Prints the best wall time of `repeats` runs [s] and writes the recorded rows of the last
    run (time + n_rec columns, doubles) to out.bin. */
 #define _POSIX_C_SOURCE 199309L
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
 #include "sk_runtime.h"
+
+#define SK_WHOLE_STAGE_EVERY 1000 /* as sk_engine.c */
+/* sk_stage_cut.c (fmu.stage.stage_cut_source for the recorded outputs) */
+void sk_stage_cut_fn(double t, const double *X, const double *U, double *Y, const double *P,
+                     const double *K, const double *TF, double *DX);
 
 static double now(void)
 {
@@ -86,16 +94,40 @@ int main(int argc, char **argv)
         for (int j = 0; j < n_rec; j++)
             row[j + 1] = rec_array[j] == SK_ARRAY_X ? m->X[rec_index[j]] : m->Y[rec_index[j]];
         rows = 1;
+        long long k = 0, whole_at = 0;
         while (tick < stop) {
             long long h = step < stop - tick ? step : stop - tick;
             long long next = tick + h;
             int output = (next - start) % out_ticks == 0 || next == stop;
+            int by_cut = output && next != stop && ++k - whole_at < SK_WHOLE_STAGE_EVERY;
+            if (!(output && next != stop))
+                k++;
+            if (output && !by_cut)
+                whole_at = k;
             if (sk_advance_mode(m, (double)tick / (double)D, (double)h / (double)D, substeps,
                                 (double)next / (double)D,
-                                output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY)
+                                !output ? SK_LEAN_STAGES | SK_STATES_ONLY :
+                                by_cut ? SK_LEAN_STAGES | SK_NO_OUTPUTS : SK_LEAN_STAGES)
                 != SK_OK) {
                 fprintf(stderr, "%s\n", m->msg);
                 return 1;
+            }
+            if (by_cut) { /* the engine's check (cut_outputs): the whole stage if one is not
+                             finite */
+                double s0 = 0.0, s1 = 0.0;
+                sk_stage_cut(m, sk_stage_cut_fn);
+                for (int i = 0; i < SK_NX; i++)
+                    s0 += m->DX[i];
+                for (int j = 0; j < n_rec; j++)
+                    if (rec_array[j] == SK_ARRAY_Y)
+                        s1 += m->Y[rec_index[j]];
+                if (!isfinite(s0 + s1)) {
+                    m->dirty = 1;
+                    if (sk_refresh(m) != SK_OK) {
+                        fprintf(stderr, "%s\n", m->msg);
+                        return 1;
+                    }
+                }
             }
             if (output) {
                 row = out + rows * width;

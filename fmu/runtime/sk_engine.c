@@ -148,7 +148,8 @@ static double tick_time(sk_tick tick, sk_tick D)
     int shift, e, sticky;
     double value;
     if (tick == 0 || (tick > -exact53 && tick < exact53 && D < exact53))
-        return (double)tick / (double)D;
+        /* both exact in 64 bits: converted from them (a 128-bit conversion is a call) */
+        return (double)(long long)tick / (double)(long long)D;
     n = (sk_utick)(tick < 0 ? -tick : tick);
     d = (sk_utick)D;
     e = 55 - (bit_length(n) - bit_length(d)); /* (n << e) / d has 55 or 56 bits */
@@ -283,15 +284,15 @@ typedef int (*sk_flush_fn)(long long rows);
 static int cut_outputs(SkModel *m, SkStageFn cut, int n_rec, const int *rec_array,
                        const int *rec_index)
 {
-    double s = 0.0;
+    double s0 = 0.0, s1 = 0.0; /* two partial sums: the additions overlap */
     int i;
     sk_stage_cut(m, cut);
     for (i = 0; i < SK_NX; i++)
-        s += m->DX[i];
+        s0 += m->DX[i];
     for (i = 0; i < n_rec; i++)
         if (rec_array[i] == SK_ARRAY_Y)
-            s += m->Y[rec_index[i]];
-    if (isfinite(s)) /* a sum with a NaN or an infinity in it is never finite */
+            s1 += m->Y[rec_index[i]];
+    if (isfinite(s0 + s1)) /* a sum with a NaN or an infinity in it is never finite */
         return SK_OK;
     m->dirty = 1;
     return sk_refresh(m);
@@ -312,6 +313,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     double t = tick_time(start, D), t_next, te_cache = -HUGE_VAL;
     Solver solver;
     long long k, whole_at = 0; /* the step after which the whole stage ran last */
+    long long until_output = output_every; /* steps to the next output point */
     int status;
     *rows = 0;
     *fail_step_time = t;
@@ -342,7 +344,8 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     if (*rows < capacity)
         record(m, t, n_rec, rec_array, rec_index, out + (*rows)++ * (n_rec + 1));
     for (k = 1; k <= n_steps; k++) {
-        int last = k == n_steps, output = last || k % output_every == 0;
+        /* an output point every output_every steps: counted down (a division is slower) */
+        int last = k == n_steps, output = last || --until_output == 0;
         sk_tick next = last ? stop : tick + step;
         t_next = tick_time(next, D);
         *fail_step_time = t;
@@ -371,6 +374,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         if (output && !by_cut)
             whole_at = k;
         if (output) {
+            until_output = output_every;
             if (*rows >= capacity) {
                 if (!flush) {
                     strcpy(m->msg, "output buffer full");
