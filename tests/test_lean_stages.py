@@ -269,3 +269,16 @@ def test_c_loop_limit_runs_the_engines_code_bit_for_bit():
     engine = np.column_stack([result[n] for n in result.dtype.names[1:]])
     assert data.shape == engine.shape == (2001, 7)
     assert np.array_equal(data.view(np.uint64), engine.view(np.uint64))
+
+
+def test_cut_of_several_connected_parts_bit_for_bit():
+    """Three unconnected copies of the loop (three parts, each its own block in the cut),
+    the second with other gains; outputs of the first two recorded, none of the third's
+    (its block: the derivatives alone)."""
+    from benchmarks.growth import fleet
+    system = fleet(3)
+    system.set_parameters("tracker_1", kp=60.0, kv=30.0)
+    record = ["motor_0.tau", "tracker_0.error", "platform_1.position", "brush_1.L"]
+    lean, full = both(system, 0.0, 1.0, 1e-3, record=record)
+    assert_bits(lean, full)
+    assert np.max(np.abs(lean["platform_1.position[1]"])) > 0.01
