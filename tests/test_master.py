@@ -468,5 +468,10 @@ def test_compiled_engine_checks_every_output_the_python_engines_only_read_ones()
     s.add(HalfBroken("h"))
     for engine in ("cosim", "monolithic"):
         assert len(s.simulate(0, 1.0, 0.1, record=["h.good"], engine=engine)) == 11
-    with pytest.raises(NonFiniteError, match=r"h.bad is -?nan at t = 0.5"):
+    # unrecorded: checked where the compiled engine evaluates every output (the start, the
+    # stop, an output point once per 1000 steps), here at the stop; recorded: at 0.5 s
+    with pytest.raises(NonFiniteError, match=r"h.bad is -?nan at t = 1 s") as info:
         s.simulate(0, 1.0, 0.1, record=["h.good"], engine="compiled")
+    assert len(info.value.result) == 10  # 0 ... 0.9 s kept
+    with pytest.raises(NonFiniteError, match=r"h.bad is -?nan at t = 0.5"):
+        s.simulate(0, 1.0, 0.1, record=["h.good", "h.bad"], engine="compiled")
