@@ -19,7 +19,6 @@
 
 #include "sk_runtime.h"
 
-#define SK_WHOLE_STAGE_EVERY 1000 /* as sk_engine.c */
 /* sk_stage_cut.c (fmu.stage.stage_cut_source for the recorded outputs) */
 void sk_stage_cut_fn(double t, const double *X, const double *U, double *Y, const double *P,
                      const double *K, const double *TF, double *DX);

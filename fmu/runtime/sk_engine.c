@@ -260,8 +260,8 @@ static int advance_landing(SkModel *m, Solver *solver, double t, double h, int s
    rows before the failure are kept). `lean` nonzero: the RK4 stages evaluate the state
    derivatives alone and the outputs are evaluated at the output points only (the same
    states and recorded values bit for bit; an output that feeds no derivative is checked for
-   non-finite values where it is evaluated, see `cut`); 0: the whole stage at every RK4 stage and every
-   step (the reference the tests compare with). `land` nonzero: the steps are split at the
+   non-finite values where it is evaluated, see `cut`); 0: the whole stage at every RK4 stage
+   and every step (the reference the tests compare with). `land` nonzero: the steps are split at the
    blocks' time events (advance_landing). `dopri5` nonzero: each macro step is integrated by
    Dormand-Prince 5(4) with error control (rtol, atol; sk_dopri5) instead of RK4. */
 /* `flush` (may be NULL): called with the number of rows in `out` when it is full; it takes
@@ -274,9 +274,8 @@ typedef int (*sk_flush_fn)(long long rows);
    the state derivatives and the recorded outputs (fmu/stage.py stage_cut_source), evaluated
    at the output points instead of the whole stage, the same bits. The whole stage still
    runs at the start, at the stop and at the first output point at least SK_WHOLE_STAGE_EVERY
-   steps after the last one, so that an output neither recorded nor feeding a derivative is
-   still checked for non-finite values there. */
-#define SK_WHOLE_STAGE_EVERY 1000
+   steps after the last one (SK_WHOLE_STAGE_EVERY, sk_runtime.h), so that an output neither
+   recorded nor feeding a derivative is still checked for non-finite values there. */
 
 #if SK_NFMU == 0
 /* the outputs at an output point by the cut: DX and the recorded outputs; if one is not

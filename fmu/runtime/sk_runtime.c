@@ -94,10 +94,7 @@ static int check_outputs(SkModel *m, double t)
 }
 
 #if SK_NFMU == 0
-/* The stage at (t, x): outputs and connected inputs into m->Y and m->U, derivatives into dx;
-   SK_NONFINITE if an output is not finite. The time functions are those of the last stage if
-   it was at the same t (RK4's two midpoint stages; its last stage and the refresh after the
-   step, often). */
+/* the time functions at t: those of the last stage if it was at the same t */
 static void time_functions_at(SkModel *m, double t)
 {
     if (t != m->tf_time) { /* also when tf_time is NaN: none yet */
@@ -106,6 +103,10 @@ static void time_functions_at(SkModel *m, double t)
     }
 }
 
+/* The stage at (t, x): outputs and connected inputs into m->Y and m->U, derivatives into dx;
+   SK_NONFINITE if an output is not finite. The time functions are those of the last stage if
+   it was at the same t (RK4's two midpoint stages; its last stage and the refresh after the
+   step, often). */
 static int stage(SkModel *m, double t, const double *x, double *dx)
 {
     time_functions_at(m, t);

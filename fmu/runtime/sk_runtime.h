@@ -42,6 +42,10 @@ static inline int sk_same(double a, double b)
 #define SK_NO_OUTPUTS 4     /* after the step nothing (RK4 only): the caller evaluates the
                                derivatives and outputs at the step's end (sk_stage_cut) */
 
+/* the compiled engine with a stage cut (sk_engine.c) evaluates the whole stage at an output
+   point at least this many steps after the last time it did (and at the start and the stop) */
+#define SK_WHOLE_STAGE_EVERY 1000
+
 /* which value failed: an output (index into Y) or a state (index into X) */
 #define SK_FAIL_OUTPUT 1
 #define SK_FAIL_STATE 2
