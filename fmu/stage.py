@@ -87,15 +87,23 @@ def stage_cut_source(model_c: str, outputs) -> str:
     function, exported."""
     wanted = {int(i) for i in outputs}
     preamble = model_c[:model_c.index("\n/* ---- ")]
+    parts = list(_PART_STAGE.finditer(model_c))
+    if not parts or len(parts) != len(re.findall(r"^static void part\d+_stage\(", model_c,
+                                                 re.M)):
+        raise ValueError("sk_model.c: its part<n>_stage functions are not as stage_source "
+                         "writes them")
     blocks = []
-    for m in _PART_STAGE.finditer(model_c):
+    for m in parts:
         locals_, stores = {}, []
         for line in m[2].splitlines():
             if (d := _LOCAL.match(line)):
                 locals_[d[1]] = line
-            elif (st := _STORE.match(line)) and (st[1] == "DX" or st[1] == "Y" and
-                                                    int(st[2]) in wanted):
-                stores.append((line, st[3]))
+            elif (st := _STORE.match(line)):
+                if st[1] == "DX" or st[1] == "Y" and int(st[2]) in wanted:
+                    stores.append((line, st[3]))
+            elif not line.startswith("    (void)"):  # anything else: not cut blindly
+                raise ValueError(f"sk_model.c: part{m[1]}_stage has a line stage_source does "
+                                 f"not write: {line.strip()[:80]!r}")
         needed, todo = set(), [n for _, e in stores for n in _NAME.findall(e)]
         while todo:
             name = todo.pop()

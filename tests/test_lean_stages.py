@@ -282,3 +282,15 @@ def test_cut_of_several_connected_parts_bit_for_bit():
     lean, full = both(system, 0.0, 1.0, 1e-3, record=record)
     assert_bits(lean, full)
     assert np.max(np.abs(lean["platform_1.position[1]"])) > 0.01
+
+
+def test_stage_cut_source_refuses_a_text_it_does_not_know():
+    from fmu.stage import stage_cut_source
+    source = FusedModel(duct_cleaning("reproduction"), exposed_inputs=[]).sources()["sk_model.c"]
+    stage = _function(source, "stage")
+    changed = source.replace(stage, stage.replace("    DX[0] = ", "    if (t > 0) DX[0] = "))
+    with pytest.raises(ValueError, match="part0_stage has a line"):
+        stage_cut_source(changed, [29])
+    with pytest.raises(ValueError, match="not as stage_source writes them"):
+        stage_cut_source(source.replace("static void part0_stage(", "static void p0_stage("),
+                         [29])
