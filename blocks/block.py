@@ -422,7 +422,8 @@ _MATH = {k: getattr(math, k) for k in dir(math) if not k.startswith("_")}
 
 def _compiled_source(source: str, name: str):
     """The one function defined by ``source`` (printed Python), compiled with the math
-    module's names; ValueError if it calls a name neither math nor the builtins have."""
+    module's names (its text kept as ``fn.source``); ValueError if it calls a name neither
+    math nor the builtins have."""
     namespace = dict(_MATH)
     code = compile(source, f"<{name}>", "exec")
     exec(code, namespace)
@@ -436,6 +437,7 @@ def _compiled_source(source: str, name: str):
     if missing:
         raise ValueError(f"{name}: the source calls {', '.join(sorted(missing))}, which the "
                          f"math namespace does not have")
+    fn.source = source  # printed into a caller's generated code (cosim.inline)
     return fn
 
 

@@ -21,6 +21,7 @@ system is in progress is refused.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from contextlib import contextmanager
 from math import isfinite
@@ -312,6 +313,8 @@ class PythonEngine(Engine):
                 raise failure from err
             finally:
                 for comp in self.components.values():
+                    if isinstance(comp, BlockComponent):  # the generated steps wrote y and x
+                        comp.forget()  # behind evaluate's memo: a later call computes anew
                     comp.terminate()
         return recorder.result()
 
@@ -380,9 +383,11 @@ class CosimEngine(PythonEngine):
 class MonolithicEngine(PythonEngine):
     """All native states in one ODE, classical RK4 with ``substeps`` per macro step.
 
-    ``fused`` (default True): each RK4 stage is one generated function of the plan's pass
-    (:mod:`cosim.fused`), bit-identical to the per-block reference path :meth:`rates`
-    (``fused=False``), which stays the readable definition."""
+    ``fused`` (default True): each RK4 step is one generated function of the plan's pass,
+    every block's generated functions inlined (:func:`cosim.fused.fused_rk4`), or where that
+    cannot be printed each RK4 stage is one (:func:`cosim.fused.fused_stage`); both are
+    bit-identical to the per-block reference path :meth:`rates` (``fused=False``), which
+    stays the readable definition and runs again a step that fails."""
 
     name = "monolithic"
 
@@ -400,6 +405,7 @@ class MonolithicEngine(PythonEngine):
         self.blocks = [comp for comp, _ in self._spans]
         self.fused = bool(fused)
         self._stages: dict = {}  # id of a Pass -> its fused stage (None: not fusable)
+        self._rk4: dict = {}  # id of a Pass -> its generated whole RK4 step (None: stages)
         self._outputs: dict = {}  # id of a Pass's segments -> its fused output evaluation
 
     @property
@@ -435,7 +441,14 @@ class MonolithicEngine(PythonEngine):
         dt = h / self.substeps
         stage = self._stage(p)
         start = X
-        if stage is not None:
+        whole = self.whole_step(p)
+        if whole is not None:
+            try:
+                for k in range(self.substeps):
+                    X = whole(t + k * dt, X, dt)
+            except Exception:  # an exception or a non-finite output: the reference reports
+                X = [math.nan]
+        elif stage is not None:
             for k in range(self.substeps):
                 X = rk4_step(stage, t + k * dt, X, dt)
         if stage is None or not isfinite(sum(X)):  # a failure: reported by the reference
@@ -457,6 +470,13 @@ class MonolithicEngine(PythonEngine):
         """The per-block reference path of :meth:`evaluate_outputs`."""
         PythonEngine.evaluate_outputs(self, t, segments)
 
+    def whole_step(self, p: Pass) -> Optional[Callable]:
+        """The generated ``step(t, X, h) -> X`` of the run's Pass ``p``: one RK4 step of the
+        whole system, every block's functions inlined (:func:`cosim.fused.fused_rk4`); None
+        where the fused stages (or the reference path) run."""
+        self._stage(p)
+        return self._rk4.get(id(p))
+
     def _stage(self, p: Pass):
         """The fused stage of ``p`` (built once per Pass; None: the reference path)."""
         if not self.fused:
@@ -468,6 +488,9 @@ class MonolithicEngine(PythonEngine):
             # are evaluated at the output points (a non-finite unconnected output is then
             # found there, at the end of its step)
             self._stages[key] = fused_stage(self, p, self.plan.connected)
+            if self._stages[key] is not None:  # the stages' step, inlined where it can be
+                from .fused import fused_rk4
+                self._rk4[key] = fused_rk4(self, p, self.plan.connected)
             from .fused import fused_outputs
             found = fused_outputs(self, p)
             if found is not None:

@@ -26,20 +26,19 @@ class Fallback(Exception):
 
 
 def pull_lines(engine, comp, number: dict) -> list:
-    """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed:
-    ``u{i}``/``y{j}`` are the buffers of the components numbered ``number[name]``."""
+    """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed one
+    element per line (``u4[2] = y1[5]``: a slice assignment builds a list and costs several
+    times the element copies of a short run); ``u{i}``/``y{j}`` are the buffers of the
+    components numbered ``number[name]``. The same values as the reference's copies."""
     i, lines = number[comp.name], []
     for src, s, d, linear in engine.incoming(comp.name):
         j = number[src.name]
-        if isinstance(s, int):
-            value = f"y{j}[{s}]" if linear is None else \
-                f"{linear[0]!r} * y{j}[{s}] + {linear[1]!r}"
-            lines.append(f"u{i}[{d}] = {value}")
-        elif linear is None:
-            lines.append(f"u{i}[{d.start}:{d.stop}] = y{j}[{s.start}:{s.stop}]")
-        else:
-            lines.append(f"u{i}[{d.start}:{d.stop}] = [{linear[0]!r} * v + {linear[1]!r} "
-                         f"for v in y{j}[{s.start}:{s.stop}]]")
+        pairs = [(s, d)] if isinstance(s, int) else \
+            zip(range(s.start, s.stop), range(d.start, d.stop))
+        for a, b in pairs:
+            value = f"y{j}[{a}]" if linear is None else \
+                f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
+            lines.append(f"u{i}[{b}] = {value}")
     return lines
 
 
@@ -100,6 +99,140 @@ def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] |
     lines += ["        " + line for line in body]
     lines.append("    return stage")
     return "\n".join(lines) + "\n", env
+
+
+def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
+    """(source of ``make(comps) -> step(t, X, h)``, the names it needs): one whole RK4 step
+    of h [s] from (t, X) of the MonolithicEngine ``engine`` with its bound Pass ``p``,
+    returning the new state vector (a list), every block's generated functions inlined
+    (:func:`cosim.inline.inline`) and the plan's transfers reduced to names.
+
+    Its four stages are those of :func:`blocks.rk4.rk4_step` over :func:`fused_stage`
+    (the groups holding an output of ``needed``, the others skipped; the outputs' values are
+    kept in locals, not written into the components' buffers, which the output pass after
+    the step fills): the same operations on the same values, so the same bits. A stage whose
+    outputs are not all finite raises ``Fallback``. None where a stage cannot be printed so:
+    an algebraic loop, a function that cannot be inlined, or an input read before the value
+    it copies is computed in the stage (the reference then reads the buffer)."""
+    from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
+
+    from .inline import MATH, inline, simplify
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    spans = {c.name: span for c, span in engine.state_spans}
+    n = sum(sl.stop - sl.start for sl in spans.values())
+    if any(isinstance(segment, list) for segment in p.segments):
+        return None  # an algebraic loop: iterated by the reference path
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    lines = ["def make(comps):"]
+    lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
+    lines.append("    def step(t, X, h):")
+    body = [f"[{', '.join(f'X{j}' for j in range(n))}] = X" if n else "pass"]
+    params, fixed = {}, {}  # per component: the names of its parameters, of its inputs' values
+    connected = {(c.name, b) for c in comps for _, s, d, _ in engine.incoming(c.name)
+                 for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
+    for i, c in enumerate(comps):
+        count = len(c.block.parameter_args)
+        params[c.name] = [f"_q{i}_{k}" for k in range(count)]
+        if count:
+            body.append(f"[{', '.join(params[c.name])}] = c{i}.block.parameter_args")
+        fixed[c.name] = [None if (c.name, b) in connected else f"_v{i}_{b}"
+                         for b in range(len(c.u))]
+        if any(fixed[c.name]):  # inputs nothing drives: constant over the run
+            body.append(f"[{', '.join(v or '_' for v in fixed[c.name])}] = c{i}.u")
+    body.append(f"h2 = {HALF}")
+    taken = {"t", "X", "h", "h2", "h6"}
+    port_of = {c.name: {i: name for name, sl in c.output_slices.items()
+                        for i in range(sl.start, sl.stop)} for c in comps}
+    counter = [0]
+
+    def fresh(what):
+        counter[0] += 1
+        return f"_{what}{counter[0]}"
+
+    slopes: dict = {}  # (stage, state element) -> its value's name or literal
+    for k, (time, state) in enumerate(STAGES, start=1):
+        tz = {"t": "t", "t + h2": "_th2", "t + h": "_th"}[time]
+        if tz != "t" and f"{tz} = {time}" not in body:
+            body.append(f"{tz} = {time}")
+        if state == "x":
+            z = [f"X{j}" for j in range(n)]
+        else:
+            z = [f"_z{k}_{j}" for j in range(n)]
+            body += [f"_z{k}_{j} = " + element(state, {"x": f"X{j}", **{
+                f"k{m}": slopes[(m, j)] for m in range(1, 4) if (m, j) in slopes}})
+                for j in range(n)]
+        y: dict = {}  # (component, output index) -> its value's name in this stage
+        u = {c.name: list(fixed[c.name]) for c in comps}
+
+        def pull(comp):
+            for src, s, d, linear in engine.incoming(comp.name):
+                pairs = [(s, d)] if isinstance(s, int) else \
+                    zip(range(s.start, s.stop), range(d.start, d.stop))
+                for a, b in pairs:
+                    value = y.get((src.name, a))
+                    if value is not None and linear is not None:
+                        name = fresh("u")
+                        body.append(f"{name} = {linear[0]!r} * {value} + {linear[1]!r}")
+                        value = name
+                    u[comp.name][b] = value
+
+        def xs(comp):
+            sl = spans.get(comp.name)
+            return [] if sl is None else z[sl.start:sl.stop]
+
+        checked = []
+        for segment in p.segments:
+            comp, outputs = segment.component, segment.outputs
+            pull(comp)  # also for a group skipped: the derivatives may read what it pulls
+            if needed is not None and not any((comp.name, o) in needed
+                                              for o in (outputs or comp.outputs)):
+                continue
+            fn, idx, _ = comp.output_group(outputs)
+            done = inline(fn, fresh("g") + "_", [tz, xs(comp), u[comp.name],
+                                                 params[comp.name]], taken)
+            if done is None:
+                return None
+            body += done.lines
+            for a, value in zip(idx, done.results):
+                y[(comp.name, a)] = value
+                if value.isidentifier() and (needed is None or
+                                             (comp.name, port_of[comp.name][a]) in needed):
+                    checked.append(value)
+        if checked:
+            body.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+        for comp in p.stale:
+            pull(comp)
+        for comp in engine.blocks:
+            sl = spans[comp.name]
+            done = inline(comp.derivative_function, fresh("f") + "_",
+                          [tz, xs(comp), u[comp.name], params[comp.name]], taken)
+            if done is None:
+                return None
+            body += done.lines
+            for j, value in zip(range(sl.start, sl.stop), done.results):
+                slopes[(k, j)] = value
+    body.append(f"h6 = {SIXTH}")
+    update = [element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)] for m in range(1, 5)}})
+              for j in range(n)]
+    body.append(f"return [{', '.join(update)}]")
+    # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
+    # functions of time alone at t + h/2) computed once
+    lines += ["        " + line for line in simplify(body, keep=set())]
+    lines.append("    return step")
+    return "\n".join(lines) + "\n", env
+
+
+def fused_rk4(engine, p, needed=None):
+    """``step(t, X, h) -> X`` (one RK4 step, a list) of the run's Pass ``p``
+    (:func:`fused_rk4_source`); it raises where the reference path must run the step again
+    (an exception, ``Fallback``). None if the step cannot be printed."""
+    found = fused_rk4_source(engine, p, needed)
+    if found is None:
+        return None
+    step, source = _made(engine, found, "RK4 step")
+    step.source = source
+    return step
 
 
 def _made(engine, found: tuple, what: str):
@@ -330,5 +463,6 @@ def fused_macro_step(engine, p, ops):
     return macro
 
 
-__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_macro_step",
+__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_rk4",
+           "fused_rk4_source", "fused_macro_step",
            "macro_step_source", "pull_lines", "Fallback"]

@@ -1,0 +1,175 @@
+"""A block's generated function printed into a caller's generated code (:mod:`cosim.fused`).
+
+The blocks' functions (``blocks.block``: lambdify's output functions and derivatives,
+``blocks.pystep``'s RK4 step) are straight-line Python: their arguments unpacked, one
+assignment per line, one ``return [...]``. :func:`inline` reprints such a function's body
+with its locals renamed under a prefix, its unpacked arguments replaced by the caller's
+names and its returned values given names, so that a system-level step computes every block
+without a call, without building argument or result lists, and without copying values
+between buffers. The statements are the function's own, in its order, on the same values:
+the results are those of calling it, bit for bit. A function of another form (loops, nested
+functions, an argument used otherwise than unpacked) is not inlined (None).
+"""
+from __future__ import annotations
+
+import ast
+import builtins
+import math
+from typing import NamedTuple, Optional, Union
+
+#: names the inlined code may read besides its arguments: the math module (as the blocks'
+#: functions are compiled with, ``blocks.block``) and the builtins
+MATH = {k: getattr(math, k) for k in dir(math) if not k.startswith("_")}
+
+
+class Inlined(NamedTuple):
+    """An inlined call: its ``lines`` (unindented) and the expression of each returned value
+    (a name, or a literal number)."""
+    lines: list
+    results: list
+
+
+Argument = Union[str, list]
+"""What the caller passes for an argument: a name (a scalar: time, step) or, for an argument
+the function unpacks, a list of one name or literal per element (None: an element the caller
+does not have; the function must not read it)."""
+
+
+def inline(fn, prefix: str, args: list, taken: set) -> Optional[Inlined]:
+    """``fn`` (a generated function with its text in ``fn.source``) inlined for a call with
+    ``args`` (one :data:`Argument` per parameter): its locals renamed ``prefix + name``.
+    ``taken``: the caller's own names, which the function's global names (math functions,
+    ``pi``) must not shadow. None if ``fn`` cannot be inlined or reads an element given as
+    None."""
+    source = getattr(fn, "source", None)
+    if source is None:
+        return None
+    try:
+        module = ast.parse(source)
+    except SyntaxError:
+        return None
+    defs = [n for n in module.body if isinstance(n, ast.FunctionDef)]
+    if len(defs) != 1 or len(module.body) != 1:
+        return None
+    node = defs[0]
+    params = [a.arg for a in node.args.args]
+    if len(params) != len(args) or node.args.vararg or node.args.kwarg or \
+            node.args.kwonlyargs or node.args.defaults or node.decorator_list:
+        return None
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]  # a docstring
+    if not body or not isinstance(body[-1], ast.Return) or \
+            not isinstance(body[-1].value, (ast.List, ast.Tuple)):
+        return None
+    scalar = {p: a for p, a in zip(params, args) if isinstance(a, str)}
+    mapped: dict = {}  # unpacked element name -> the caller's name or literal (or None)
+    statements = []
+    for st in body[:-1]:
+        if not isinstance(st, ast.Assign) or len(st.targets) != 1:
+            return None
+        target = st.targets[0]
+        if isinstance(target, (ast.List, ast.Tuple)) and isinstance(st.value, ast.Name) and \
+                st.value.id in params and not isinstance(args[params.index(st.value.id)], str):
+            given = args[params.index(st.value.id)]
+            if len(target.elts) != len(given) or \
+                    not all(isinstance(e, ast.Name) for e in target.elts):
+                return None
+            mapped.update((e.id, g) for e, g in zip(target.elts, given))
+            continue
+        if not isinstance(target, ast.Name):
+            return None
+        statements.append(st)
+    local = {st.targets[0].id for st in statements}
+    if local & set(params) or local & set(mapped) or set(mapped) & set(params):
+        return None
+
+    class Rename(ast.NodeTransformer):
+        failed = False
+
+        def visit_Name(self, name):
+            if name.id in local:
+                return ast.copy_location(ast.Name(prefix + name.id, name.ctx), name)
+            if name.id in mapped:
+                value = mapped[name.id]
+                if value is None:
+                    self.failed = True
+                    return name
+                return ast.copy_location(ast.parse(value, mode="eval").body, name)
+            if name.id in scalar:
+                return ast.copy_location(ast.Name(scalar[name.id], name.ctx), name)
+            if name.id in params or name.id in taken or not (
+                    name.id in MATH or hasattr(builtins, name.id)):
+                self.failed = True  # an argument used whole, a shadowed or unknown global
+            return name
+
+        def generic_visit(self, n):
+            if isinstance(n, (ast.Lambda, ast.comprehension, ast.NamedExpr)):
+                self.failed = True
+            return super().generic_visit(n)
+
+    rename = Rename()
+    lines = [ast.unparse(rename.visit(st)) for st in statements]
+    results = []
+    for k, value in enumerate(body[-1].value.elts):
+        value = rename.visit(value)
+        if isinstance(value, ast.Name) or (isinstance(value, ast.Constant) and
+                                           isinstance(value.value, (int, float))):
+            results.append(ast.unparse(value))
+        else:
+            lines.append(f"{prefix}r{k} = {ast.unparse(value)}")
+            results.append(f"{prefix}r{k}")
+    if rename.failed:
+        return None
+    return Inlined(lines, results)
+
+
+
+
+
+def simplify(lines: list, keep: Optional[set] = None) -> list:
+    """Straight-line ``lines`` (unindented; every ``name = expression`` assigned once) with a
+    repeated expression of the same values computed once (its later names read the first)
+    and, if ``keep`` is given, the assignments nothing reads dropped (``keep``: names read
+    after the lines). Exact: the expressions are pure (arithmetic, comparisons, conditional
+    expressions, math functions) and IEEE arithmetic is deterministic, so a repetition gives
+    the bits of its first computation."""
+    alias: dict = {}
+    seen: dict = {}
+    out = []
+
+    class Alias(ast.NodeTransformer):
+        def visit_Name(self, name):
+            if name.id in alias and isinstance(name.ctx, ast.Load):
+                return ast.copy_location(ast.Name(alias[name.id], ast.Load()), name)
+            return name
+
+    for line in lines:
+        node = ast.parse(line).body[0]
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
+                isinstance(node.targets[0], ast.Name):
+            value = Alias().visit(node.value)
+            key = ast.dump(value)
+            first = seen.get(key)
+            if first is not None:
+                alias[node.targets[0].id] = first
+                continue
+            seen[key] = node.targets[0].id
+            node.value = value
+            out.append(node)
+        else:
+            out.append(Alias().visit(node))
+    if keep is not None:
+        live = set(keep) | {alias.get(k, k) for k in keep}
+        kept = []
+        for node in reversed(out):
+            if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
+                    isinstance(node.targets[0], ast.Name) and node.targets[0].id not in live:
+                continue
+            live |= {n.id for n in ast.walk(node) if isinstance(n, ast.Name)
+                     and isinstance(n.ctx, ast.Load)}
+            kept.append(node)
+        out = kept[::-1]
+    return [text for node in out for text in ast.unparse(node).splitlines()]
+
+__all__ = ["inline", "simplify", "Inlined", "MATH"]
