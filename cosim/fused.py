@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from math import isfinite
 
-from .component import BlockComponent
+from .component import BlockComponent, as_slice
+from .inline import MATH, inline, simplify
 
 
 class Fallback(Exception):
@@ -116,7 +117,6 @@ def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
     it copies is computed in the stage (the reference then reads the buffer)."""
     from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
 
-    from .inline import MATH, inline, simplify
     comps = list(engine.components.values())
     number = {c.name: i for i, c in enumerate(comps)}
     spans = {c.name: span for c, span in engine.state_spans}
@@ -324,20 +324,69 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             head.append(f"q{i} = c{i}.block.parameter_args")
     body = []
     unchanged, refreshed = _unchanged_groups(engine, p, native)
+    env.update((k, v) for k, v in MATH.items() if k not in env)
+    taken = {"t", "h", "t_end", "x", "z", "v", "dt", "k", "pull", "step", "refresh",
+             "evaluate", "iterate"}
+    fresh = iter(range(1 << 30))
+    free = {c.name: _free_inputs(engine, c) for c in comps if c.name in native}
 
-    def evaluation(i, comp, g, n, time, x, indent):
-        """Lines computing group g of comp into y{i}, checked finite."""
-        fn, idx, contiguous = comp.output_group(g.outputs)
-        env[f"g{n}"] = fn
-        out = [f"v = g{n}({time}, {x}, u{i}, q{i})"]
-        if contiguous is not None:
-            out.append(f"y{i}[{contiguous.start}:{contiguous.stop}] = v")
-        else:
-            out.append(f"for k, w in zip({list(idx)!r}, v): y{i}[k] = w")
-        out.append("if not isfinite(sum(v)): raise Fallback")
-        return [indent + line for line in out]
+    def pulled(comp) -> tuple[list, list]:
+        """(lines of comp's pull, the names of its input values): the values read from the
+        sources' buffers into locals, then written into comp's buffer as the reference's
+        pull writes them."""
+        i, out = number[comp.name], []
+        names = [f"_w{b}" if b in free[comp.name] else None for b in range(len(comp.u))]
+        for src, s, d, linear in engine.incoming(comp.name):
+            j = number[src.name]
+            pairs = [(s, d)] if isinstance(s, int) else \
+                zip(range(s.start, s.stop), range(d.start, d.stop))
+            for a, b in pairs:
+                value = f"y{j}[{a}]" if linear is None else \
+                    f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
+                out += [f"_u{b} = {value}", f"u{i}[{b}] = _u{b}"]
+                names[b] = f"_u{b}"
+        if free[comp.name]:  # inputs nothing drives (fixed, or their start): read as they are
+            out.insert(0, f"[{', '.join(v if v and v.startswith('_w') else '_' for v in names)}]"
+                          f" = u{i}")
+        return out, names
 
-    n = 0
+    def params(i, comp) -> tuple[list, list]:
+        count = len(comp.block.parameter_args)
+        names = [f"_q{k}" for k in range(count)]
+        return ([f"[{', '.join(names)}] = q{i}"] if count else []), names
+
+    slot = [0]  # the functions of one part: their locals' prefixes. The parts use the same
+    # names: a value of the part before is released when its name is assigned again, which
+    # keeps fewer floats alive (faster: Python reuses their memory)
+
+    def call(fn, what, args) -> tuple[list, list]:
+        """(lines, result names) of ``fn`` with ``args``: inlined, else called."""
+        slot[0] += 1
+        done = inline(fn, f"_{what}{slot[0]}_", args, taken, ssa=False)
+        if done is not None:
+            return done.lines, done.results
+        name = f"{what}{next(fresh)}"
+        env[name] = fn
+        printed = [a if isinstance(a, str) else f"[{', '.join(a)}]" for a in args]
+        return [f"_r{name} = {name}({', '.join(printed)})"], f"_r{name}"
+
+    def outputs_of(fn, i, g, time, xs, us, qs) -> list:
+        """Lines computing group g of component i into y{i}, checked finite."""
+        lines, results = call(fn, "g", [time, xs, us, qs])
+        idx = list(g.indices)
+        if isinstance(results, str):  # called: its list, as the reference writes it
+            contiguous = as_slice(idx)
+            if contiguous is not None:
+                lines.append(f"y{i}[{contiguous.start}:{contiguous.stop}] = {results}")
+            else:
+                lines.append(f"for k, w in zip({idx!r}, {results}): y{i}[k] = w")
+            return lines + [f"if not isfinite(sum({results})): raise Fallback"]
+        lines += [f"y{i}[{a}] = {r}" for a, r in zip(idx, results)]
+        checked = [r for r in results if r.isidentifier()]
+        if checked:
+            lines.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+        return lines
+
     for comp, refresh in p.steps:
         i = number[comp.name]
         body.append(f"# step of {comp.name}")
@@ -351,20 +400,32 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             continue
         if stateful:
             body.append(f"x = c{i}.x")
-        body.append("try:")
-        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        slot[0] = 0
+        part, us = pulled(comp)
+        qlines, qs = params(i, comp)
+        part += qlines
+        xs = [f"_x{e}" for e in range(comp.block.n_states)]
         if stateful:
-            env[f"s{i}"] = comp.step_function
+            part.append(f"[{', '.join(xs)}] = x")
             k = comp.substeps
-            if k == 1:  # the reference's t + 0 * dt with dt = h / 1
-                body.append(f"    z = s{i}(t + 0.0, x, u{i}, q{i}, h)")
-            else:
-                body += [f"    dt = h / {k}", "    z = x",
-                         f"    for k in range({k}): z = s{i}(t + k * dt, z, u{i}, q{i}, dt)"]
-            body += ["    if not isfinite(sum(z)): raise Fallback", f"    c{i}.x = z"]
+            part.append(f"dt = h / {k}")  # the reference's substeps: t + k * dt, dt = h / k
+            for sub in range(k):
+                part.append(f"_t{sub} = t + {sub} * dt")
+                lines_, results = call(comp.step_function, "s", [f"_t{sub}", xs, us, qs,
+                                                                 "dt"])
+                if isinstance(results, str):  # called: its list unpacked
+                    lines_.append(f"[{', '.join(f'_z{sub}_{e}' for e in range(len(xs)))}]"
+                                  f" = {results}")
+                    results = [f"_z{sub}_{e}" for e in range(len(xs))]
+                part += lines_
+                xs = results
+            part.append(f"if not isfinite({' + '.join(xs)}): raise Fallback")
+            part.append(f"c{i}.x = [{', '.join(xs)}]")
         for g in refresh:
-            body += evaluation(i, comp, g, n, "t_end", "z" if stateful else f"c{i}.x", "    ")
-            n += 1
+            fn = comp.output_group(g.outputs)[0]
+            part += outputs_of(fn, i, g, "t_end", xs, us, qs)
+        body.append("try:")
+        body += ["    " + line for line in part]
         if comp.name in refreshed:
             body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
         body.append("except Exception:  # the reference operations run it again and report it")
@@ -386,14 +447,19 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             continue
         if id(segment) in unchanged:
             continue
+        slot[0] = 0
+        part, us = pulled(comp)
+        qlines, qs = params(i, comp)
+        xs = [f"_x{e}" for e in range(comp.block.n_states)]
+        evaluation = qlines + ([f"[{', '.join(xs)}] = c{i}.x"] if xs else []) + \
+            outputs_of(comp.output_group(segment.outputs)[0], i, segment, "t_end", xs, us, qs)
         body.append("try:")
-        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        body += ["    " + line for line in part]
         if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
             body.append(f"    if m{i} is None or u{i} != m{i}:")
-            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "        ")
+            body += ["        " + line for line in evaluation]
         else:
-            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "    ")
-        n += 1
+            body += ["    " + line for line in evaluation]
         body.append("except Exception:  # the reference evaluates it again and reports it")
         body.append(f"    c{i}.forget()")
         body.append(f"    evaluate(t_end, {ref(segment)})")
@@ -404,6 +470,13 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     lines.append("    return macro")
     env["groups"] = groups
     return "\n".join(lines) + "\n", env
+
+
+def _free_inputs(engine, comp) -> set:
+    """The input elements of ``comp`` no transfer writes."""
+    driven = {b for _, _, d, _ in engine.incoming(comp.name)
+              for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
+    return set(range(len(comp.u))) - driven
 
 
 def _unchanged_groups(engine, p, native) -> tuple[set, set]:

@@ -35,12 +35,14 @@ the function unpacks, a list of one name or literal per element (None: an elemen
 does not have; the function must not read it)."""
 
 
-def inline(fn, prefix: str, args: list, taken: set) -> Optional[Inlined]:
+def inline(fn, prefix: str, args: list, taken: set, ssa: bool = True) -> Optional[Inlined]:
     """``fn`` (a generated function with its text in ``fn.source``) inlined for a call with
     ``args`` (one :data:`Argument` per parameter): its locals renamed ``prefix + name``.
     ``taken``: the caller's own names, which the function's global names (math functions,
-    ``pi``) must not shadow. None if ``fn`` cannot be inlined or reads an element given as
-    None."""
+    ``pi``) must not shadow. ``ssa``: a local assigned again (the stages of an RK4 step)
+    gets a new name each time, as :func:`simplify` needs; without, it is assigned again
+    (fewer values alive at once: faster where nothing is simplified). None if ``fn``
+    cannot be inlined or reads an element given as None."""
     source = getattr(fn, "source", None)
     if source is None:
         return None
@@ -84,12 +86,20 @@ def inline(fn, prefix: str, args: list, taken: set) -> Optional[Inlined]:
     if local & set(params) or local & set(mapped) or set(mapped) & set(params):
         return None
 
+    version: dict = {}  # a local assigned again (a step's stages) gets a new name: SSA
+
+    def current(n: str) -> str:
+        k = version.get(n, 0)
+        return prefix + n if k < 2 or not ssa else f"{prefix}{n}__{k}"
+
     class Rename(ast.NodeTransformer):
         failed = False
 
         def visit_Name(self, name):
             if name.id in local:
-                return ast.copy_location(ast.Name(prefix + name.id, name.ctx), name)
+                if isinstance(name.ctx, ast.Load) and name.id not in version:
+                    self.failed = True  # read before assigned
+                return ast.copy_location(ast.Name(current(name.id), name.ctx), name)
             if name.id in mapped:
                 value = mapped[name.id]
                 if value is None:
@@ -109,7 +119,12 @@ def inline(fn, prefix: str, args: list, taken: set) -> Optional[Inlined]:
             return super().generic_visit(n)
 
     rename = Rename()
-    lines = [ast.unparse(rename.visit(st)) for st in statements]
+    lines = []
+    for st in statements:
+        value = rename.visit(st.value)
+        target = st.targets[0].id
+        version[target] = version.get(target, 0) + 1
+        lines.append(f"{current(target)} = {ast.unparse(value)}")
     results = []
     for k, value in enumerate(body[-1].value.elts):
         value = rename.visit(value)
@@ -127,11 +142,12 @@ def inline(fn, prefix: str, args: list, taken: set) -> Optional[Inlined]:
 
 
 
-def simplify(lines: list, keep: Optional[set] = None) -> list:
+def simplify(lines: list, keep: Optional[set] = None, exported: frozenset = frozenset()) -> list:
     """Straight-line ``lines`` (unindented; every ``name = expression`` assigned once) with a
-    repeated expression of the same values computed once (its later names read the first)
-    and, if ``keep`` is given, the assignments nothing reads dropped (``keep``: names read
-    after the lines). Exact: the expressions are pure (arithmetic, comparisons, conditional
+    repeated expression of the same values computed once (its later names read the first;
+    a name of ``exported``, read after the lines, is then a copy of the first) and, if
+    ``keep`` is given, the assignments nothing reads dropped (``keep``: names read after the
+    lines). Exact: the expressions are pure (arithmetic, comparisons, conditional
     expressions, math functions) and IEEE arithmetic is deterministic, so a repetition gives
     the bits of its first computation."""
     alias: dict = {}
@@ -149,12 +165,17 @@ def simplify(lines: list, keep: Optional[set] = None) -> list:
         if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
                 isinstance(node.targets[0], ast.Name):
             value = Alias().visit(node.value)
-            key = ast.dump(value)
-            first = seen.get(key)
+            key = ast.dump(value) if _pure(value) else None  # a buffer's element may change
+            first = seen.get(key) if key is not None else None
             if first is not None:
-                alias[node.targets[0].id] = first
+                if node.targets[0].id in exported:
+                    node.value = ast.Name(first, ast.Load())
+                    out.append(node)
+                else:
+                    alias[node.targets[0].id] = first
                 continue
-            seen[key] = node.targets[0].id
+            if key is not None:
+                seen[key] = node.targets[0].id
             node.value = value
             out.append(node)
         else:
@@ -171,5 +192,16 @@ def simplify(lines: list, keep: Optional[set] = None) -> list:
             kept.append(node)
         out = kept[::-1]
     return [text for node in out for text in ast.unparse(node).splitlines()]
+
+
+def _pure(node) -> bool:
+    """``node`` reads only names and calls only math functions (no element, no attribute)."""
+    for n in ast.walk(node):
+        if isinstance(n, (ast.Subscript, ast.Attribute, ast.Starred)) or (
+                isinstance(n, ast.Call) and not (isinstance(n.func, ast.Name) and
+                                                 n.func.id in MATH)):
+            return False
+    return True
+
 
 __all__ = ["inline", "simplify", "Inlined", "MATH"]

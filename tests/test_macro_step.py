@@ -86,7 +86,7 @@ def test_scaled_connections_substeps_and_a_second_run_bit_identical():
     assert_identical(fast, reference)
     macro = engine.macro_step(engine.everything)
     assert "0.7 * " in macro.source and "+ 0.01" in macro.source  # the transfer inlined
-    assert "range(3)" in macro.source  # the PI's three substeps
+    assert "h / 3" in macro.source and "t + 2 * dt" in macro.source  # the PI's 3 substeps
     s["msd"].set_parameters(k=9.0)  # a second run of the same engine, new parameters
     assert_identical(engine.run(0.0, 4.0, 0.01, 0.01, record),
                      CosimEngine(s, fused=False).run(0.0, 4.0, 0.01, 0.01, record))
@@ -203,7 +203,7 @@ def test_native_blocks_and_an_fmu_bit_identical(test_fmus):
     assert_identical(fast, reference)
     source = fast_engine.macro_step(fast_engine.everything).source
     assert "\n        pull(c1); step(c1, t, h)\n" in source  # the FMU: reference operations
-    assert "\n            u0[1] = 0.9 * y1[0]" in source  # the PI inline, in a try
+    assert "\n            _u1 = 0.9 * y1[0] + 0.0\n            u0[1] = _u1" in source
 
 
 def test_recorded_slices_and_probes_land_in_their_columns():
