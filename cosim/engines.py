@@ -353,7 +353,13 @@ class CosimEngine(PythonEngine):
         return self._macros[key]
 
     def stepper(self, p: Pass) -> Callable:
-        return self.macro_step(p) or PythonEngine.stepper(self, p)
+        macro = self.macro_step(p)
+        if macro is not None:
+            try:  # the run's parameters, and what the step computes of them alone
+                return macro.bind()
+            except Exception:  # e.g. a division by a parameter: the reference reports it
+                pass
+        return PythonEngine.stepper(self, p)
 
     def advance(self, t, h, t_end, p):
         if self.order == "jacobi":

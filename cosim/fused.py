@@ -19,7 +19,7 @@ from __future__ import annotations
 from math import isfinite
 
 from .component import BlockComponent, as_slice
-from .inline import MATH, inline, simplify
+from .inline import MATH, hoist, inline, simplify
 
 
 class Fallback(Exception):
@@ -320,8 +320,6 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     for i, c in enumerate(comps):
         lines.append(f"    c{i} = comps[{i}]")
         head.append(f"u{i} = c{i}.u; y{i} = c{i}.y")
-        if c.name in native:
-            head.append(f"q{i} = c{i}.block.parameter_args")
     body = []
     unchanged, refreshed = _unchanged_groups(engine, p, native)
     env.update((k, v) for k, v in MATH.items() if k not in env)
@@ -350,10 +348,23 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
                           f" = u{i}")
         return out, names
 
+    # bound once per run (``bind``): the parameters, and what the parts compute of them alone
+    bound, constant = [], set()
+    for i, c in enumerate(comps):
+        if c.name in native and c.block.parameter_args:
+            names = [f"_p{i}_{k}" for k in range(len(c.block.parameter_args))]
+            bound.append(f"[{', '.join(names)}] = c{i}.block.parameter_args")
+            constant.update(names)
+    hoisted = iter(range(1 << 30))
+
     def params(i, comp) -> tuple[list, list]:
-        count = len(comp.block.parameter_args)
-        names = [f"_q{k}" for k in range(count)]
-        return ([f"[{', '.join(names)}] = q{i}"] if count else []), names
+        return [], [f"_p{i}_{k}" for k in range(len(comp.block.parameter_args))]
+
+    def once(lines: list) -> list:
+        """``lines`` without what they compute of the parameters alone (moved to bind)."""
+        kept, moved = hoist(lines, constant, lambda: f"_k{next(hoisted)}")
+        bound.extend(moved)
+        return kept
 
     slot = [0]  # the functions of one part: their locals' prefixes. The parts use the same
     # names: a value of the part before is released when its name is assigned again, which
@@ -425,7 +436,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             fn = comp.output_group(g.outputs)[0]
             part += outputs_of(fn, i, g, "t_end", xs, us, qs)
         body.append("try:")
-        body += ["    " + line for line in part]
+        body += ["    " + line for line in once(part)]
         if comp.name in refreshed:
             body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
         body.append("except Exception:  # the reference operations run it again and report it")
@@ -457,16 +468,24 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         body += ["    " + line for line in part]
         if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
             body.append(f"    if m{i} is None or u{i} != m{i}:")
-            body += ["        " + line for line in evaluation]
+            body += ["        " + line for line in once(evaluation)]
         else:
-            body += ["    " + line for line in evaluation]
+            body += ["    " + line for line in once(evaluation)]
         body.append("except Exception:  # the reference evaluates it again and reports it")
         body.append(f"    c{i}.forget()")
         body.append(f"    evaluate(t_end, {ref(segment)})")
 
     lines += [f"    G{k} = groups[{k}]" for k in range(len(groups))]
+    cells = sorted(constant)
+    for k in range(0, len(cells), 8):
+        lines.append(f"    {' = '.join(cells[k:k + 8])} = None")
+    lines.append("    def bind():")
+    for k in range(0, len(cells), 8):
+        lines.append(f"        nonlocal {', '.join(cells[k:k + 8])}")
+    lines += ["        " + line for line in bound] + ["        return macro"]
     lines.append("    def macro(t, h, t_end):")
     lines += ["        " + line for line in head + body]
+    lines.append("    macro.bind = bind")
     lines.append("    return macro")
     env["groups"] = groups
     return "\n".join(lines) + "\n", env

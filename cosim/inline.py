@@ -204,4 +204,44 @@ def _pure(node) -> bool:
     return True
 
 
-__all__ = ["inline", "simplify", "Inlined", "MATH"]
+
+
+def hoist(lines: list, constant: set, name) -> tuple[list, list]:
+    """(the ``lines`` left, the lines moved out) of straight-line ``lines``: an assignment
+    whose value reads only names of ``constant`` (the parameters, and what is moved before
+    it) and math functions is moved out, to be computed once where the constants are set,
+    its target renamed ``name()`` (a fresh unique name, added to ``constant``). A name
+    assigned more than once in ``lines`` stays. The same operations on the same values."""
+    nodes = [ast.parse(line).body[0] for line in lines]
+    count: dict = {}
+    for node in nodes:
+        for target in getattr(node, "targets", ()):
+            for n in ast.walk(target):
+                if isinstance(n, ast.Name):
+                    count[n.id] = count.get(n.id, 0) + 1
+    renamed: dict = {}
+
+    class Rename(ast.NodeTransformer):
+        def visit_Name(self, n):
+            if n.id in renamed and isinstance(n.ctx, ast.Load):
+                return ast.copy_location(ast.Name(renamed[n.id], ast.Load()), n)
+            return n
+
+    kept, moved = [], []
+    for node in nodes:
+        node = Rename().visit(node)
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
+                isinstance(node.targets[0], ast.Name) and count[node.targets[0].id] == 1 and \
+                _pure(node.value) and all(
+                    n.id in constant or n.id in MATH for n in ast.walk(node.value)
+                    if isinstance(n, ast.Name)):
+            new = name()
+            renamed[node.targets[0].id] = new
+            constant.add(new)
+            moved.append(f"{new} = {ast.unparse(node.value)}")
+            continue
+        kept.extend(ast.unparse(node).splitlines())
+    return kept, moved
+
+
+__all__ = ["inline", "simplify", "hoist", "Inlined", "MATH"]

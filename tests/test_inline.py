@@ -7,7 +7,7 @@ import math
 import pytest
 
 from cosim.duct.scenarios import duct_cleaning
-from cosim.inline import MATH, inline, simplify
+from cosim.inline import MATH, hoist, inline, simplify
 
 
 def run(lines, env):
@@ -69,3 +69,14 @@ def test_simplify_computes_a_repetition_once_and_drops_what_nothing_reads():
     assert "c = a + a" in out
     env = run(out, {"t": 0.3, "isfinite": math.isfinite})
     assert env["r"] == [math.cos(0.3) * 2.0 * 2 + 1.0, math.cos(0.3) * 2.0]
+
+
+def test_hoist_moves_what_reads_only_constants():
+    lines = ["a = 1 / p", "b = x * a", "c = sqrt(a) + q", "a2 = x", "a2 = a2 + c",
+             "d = y[0] * p"]
+    names = iter(["K0", "K1", "K2"])
+    constant = {"p", "q"}
+    kept, moved = hoist(lines, constant, lambda: next(names))
+    assert moved == ["K0 = 1 / p", "K1 = sqrt(K0) + q"]
+    assert kept == ["b = x * K0", "a2 = x", "a2 = a2 + K1", "d = y[0] * p"]
+    assert constant == {"p", "q", "K0", "K1"}

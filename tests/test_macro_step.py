@@ -314,3 +314,29 @@ def test_a_second_run_of_the_same_system_repeats_the_first_bit_for_bit():
         first = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
         second = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
         assert_identical(first, second)
+
+
+def test_a_parameter_expression_that_raises_runs_the_reference_path():
+    """What the macro step computes of the parameters alone is computed once per run; a
+    division by zero there leaves the run to the reference path, which reports it."""
+    class Ratio(Block):
+        def declare(self, eq):
+            a = eq.parameter("a", 2.0)
+            b = eq.parameter("b", 1.0)
+            x = eq.state("x", 1, "1", start=1.0)
+            eq.der(x, -x / (a - b) - x ** 2 / (a - b))
+            eq.output("y", x / (a - b), "1")
+
+    s = System("ratio")
+    s.add(Ratio("r"))
+    s.add(Integrator("i"))
+    s.connect("r.y", "i.u")
+    engine = CosimEngine(s)
+    fast, reference = both(s, 0.0, 0.5, 0.01, record=["r.y", "i.y"])
+    assert_identical(fast, reference)
+    assert "_k" in engine.macro_step(engine.everything).source  # 1 / (a - b) moved out
+    s["r"].set_parameters(a=1.0)
+    with pytest.raises(ZeroDivisionError):
+        engine.macro_step(engine.everything).bind()
+    errors = failures(s, NonFiniteError, 0.0, 0.5, 0.01)
+    assert_same_failure(errors)
