@@ -49,16 +49,17 @@ def _load() -> str:
 
 
 #: run in the child process of --before, in the exported tree: warm-up, one timed run
+#: (arguments: stop, step, result file, engine, the recorded variables; none: every output)
 _CHILD = """
 import sys, time
 import numpy as np
 from cosim.duct.scenarios import duct_cleaning
-stop, step, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
-record = sys.argv[4:]
+stop, step, out, engine = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3], sys.argv[4]
+record = sys.argv[5:] or None
 system = duct_cleaning("reproduction")
-system.simulate(0.0, 0.5, step, step, record, engine="cosim")
+system.simulate(0.0, 0.5, step, step, record, engine=engine)
 t0 = time.perf_counter()
-r = system.simulate(0.0, stop, step, step, record, engine="cosim")
+r = system.simulate(0.0, stop, step, step, record, engine=engine)
 seconds = time.perf_counter() - t0
 np.save(out, r)
 print(seconds)
@@ -67,12 +68,14 @@ print(seconds)
 
 class Checkout:
     """The tree of git revision ``rev`` (``git archive``) in a temporary folder; ``run()``
-    times its cosim engine on the duct loop in a child process: (seconds, result)."""
+    times its ``engine`` on the duct loop in a child process, recording ``record`` (None:
+    every output): (seconds, result)."""
 
-    def __init__(self, rev: str, stop: float):
+    def __init__(self, rev: str, stop: float, engine: str = "cosim", record=tuple(RECORD)):
         root = Path(__file__).resolve().parent.parent
         self._tmp = tempfile.TemporaryDirectory(prefix="sk_before_")
         self.folder, self.stop = Path(self._tmp.name), stop
+        self.engine, self.record = engine, list(record or ())
         archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True,
                                  check=True).stdout
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
@@ -82,8 +85,8 @@ class Checkout:
         out = self.folder / "result.npy"
         env = dict(os.environ, PYTHONPATH=str(self.folder))
         proc = subprocess.run([sys.executable, "-B", "-c", _CHILD, repr(self.stop), repr(STEP),
-                               str(out), *RECORD], cwd=self.folder, env=env, capture_output=True,
-                              text=True, check=True)
+                               str(out), self.engine, *self.record], cwd=self.folder, env=env,
+                              capture_output=True, text=True, check=True)
         return float(proc.stdout.split()[-1]), np.load(out)
 
     def close(self):

@@ -1,12 +1,18 @@
-"""Case 8: the monolithic engine's fused stages (cosim.fused) against its per-block reference
-path: the duct loop, 60 s at 1 ms, every output recorded every step, one run each after a
-1 s warm-up, in one process; results compared bit for bit.
+"""Case 8: the monolithic engine's generated step (cosim.fused: one RK4 step of the whole
+loop with every block's functions inlined) against its per-block reference path: the duct
+loop, 60 s at 1 ms, every output recorded every step, each entry warmed up (1 s), best of
+``--repeat`` runs, the entries interleaved; results compared bit for bit.
 
-    python -m benchmarks.fused_stage [--stop 60]
+``--before REV`` also times the monolithic engine of the git revision REV (e.g. ``8b2fb68``:
+"the engine before"), exported by ``git archive`` and run in a child process per repeat
+(as ``benchmarks.cosim_step --before``).
+
+    python -m benchmarks.fused_stage [--stop 60] [--repeat 3] [--before REV]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -14,23 +20,58 @@ import numpy as np
 from cosim.duct.scenarios import duct_cleaning
 from cosim.engines import MonolithicEngine
 
+from .common import machine
+from .cosim_step import Checkout
+
+
+def _load() -> str:
+    try:
+        return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:  # pragma: no cover
+        return "n/a"
+
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.fused_stage")
     parser.add_argument("--stop", type=float, default=60.0, help="simulated time [s]")
+    parser.add_argument("--repeat", type=int, default=1, help="best of this many runs")
+    parser.add_argument("--before", metavar="REV", default=None,
+                        help="also time the monolithic engine of this git revision")
     args = parser.parse_args(argv)
+    print(f"machine: {machine()}")
+    print(f"load average at start: {_load()}")
     system = duct_cleaning("reproduction")
-    times, results = {}, {}
+    engines = {}
     for fused in (False, True):
-        engine = MonolithicEngine(system, fused=fused)
-        engine.run(0.0, 1.0, 1e-3, 1e-3)  # warm-up: bound passes, fused source generated
-        t0 = time.perf_counter()
-        results[fused] = engine.run(0.0, args.stop, 1e-3, 1e-3)
-        times[fused] = time.perf_counter() - t0
+        engines[fused] = MonolithicEngine(system, fused=fused)
+        engines[fused].run(0.0, 1.0, 1e-3, 1e-3)  # warm-up: passes bound, steps generated
+    before = Checkout(args.before, args.stop, "monolithic", None) if args.before else None
+    times = {False: float("inf"), True: float("inf"), "before": float("inf")}
+    results = {}
+    try:
+        for _ in range(max(1, args.repeat)):
+            for fused, engine in engines.items():
+                t0 = time.perf_counter()
+                results[fused] = engine.run(0.0, args.stop, 1e-3, 1e-3)
+                times[fused] = min(times[fused], time.perf_counter() - t0)
+            if before is not None:
+                seconds, results["before"] = before()
+                times["before"] = min(times["before"], seconds)
+    finally:
+        if before is not None:
+            before.close()
     same = all(np.array_equal(results[True][n], results[False][n])
                for n in results[False].dtype.names)
     report = {"reference_s": round(times[False], 3), "fused_s": round(times[True], 3),
               "speed-up": round(times[False] / times[True], 2), "bit_identical": same}
+    if before is not None:
+        old = results["before"]
+        moved = max(float(np.max(np.abs(old[n] - results[True][n])))
+                    for n in ("platform.position[1]", "platform.position[2]"))
+        report.update({f"monolithic of {args.before}_s": round(times["before"], 3),
+                       "speed-up vs before": round(times["before"] / times[True], 2),
+                       "position difference to before_m": moved})
+    report["load average at end"] = _load()
     print(report)
     return report
 

@@ -149,6 +149,15 @@ class PythonEngine(Engine):
             found = self._passes[read] = self._bind(self.plan.evaluation(read))
         return found
 
+    def read_of(self, p: Pass) -> Optional[tuple]:
+        """(the outputs read,) that :meth:`bound` made the Pass ``p`` for (None: read
+        everything), or None if ``p`` is not one of this engine's: what identifies a pass
+        among the passes of the plan."""
+        for read, known in self._passes.items():
+            if known is p:
+                return (read,)
+        return None
+
     def _bind(self, evaluation: Evaluation) -> Pass:
         comps = self.components
 
@@ -349,7 +358,7 @@ class CosimEngine(PythonEngine):
                    lambda t, g: self._evaluate_group(t, g.component, g.outputs, g.indices,
                                                      g.slice),
                    self._iterate_loop)
-            self._macros[key] = fused_macro_step(self, p, ops)
+            self._macros[key] = fused_macro_step(self, p, ops, self.read_of(p))
         return self._macros[key]
 
     def stepper(self, p: Pass) -> Callable:
@@ -496,7 +505,7 @@ class MonolithicEngine(PythonEngine):
             self._stages[key] = fused_stage(self, p, self.plan.connected)
             if self._stages[key] is not None:  # the stages' step, inlined where it can be
                 from .fused import fused_rk4
-                self._rk4[key] = fused_rk4(self, p, self.plan.connected)
+                self._rk4[key] = fused_rk4(self, p, self.plan.connected, self.read_of(p))
             from .fused import fused_outputs
             found = fused_outputs(self, p)
             if found is not None:

@@ -16,10 +16,12 @@ operations; bit-identical to them (tests/test_macro_step.py).
 """
 from __future__ import annotations
 
+import weakref
 from math import isfinite
+from typing import Callable
 
 from .component import BlockComponent, as_slice
-from .inline import MATH, hoist, inline, simplify
+from .inline import MATH, hoist, inline, reuse_names, simplify
 
 
 class Fallback(Exception):
@@ -218,19 +220,46 @@ def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
     body.append(f"return [{', '.join(update)}]")
     # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
     # functions of time alone at t + h/2) computed once
-    lines += ["        " + line for line in simplify(body, keep=set())]
+    lines += ["        " + line for statement in reuse_names(simplify(body, keep=set()), set())
+              for line in statement.splitlines()]
     lines.append("    return step")
     return "\n".join(lines) + "\n", env
 
 
-def fused_rk4(engine, p, needed=None):
+#: plan -> {what and the pass's key: (compiled source, source, names) or None}: a generated
+#: step depends on the plan's structure only (parameters are read when it runs), so the
+#: systems sharing a plan (cosim.plan's cache: a repeated simulate, a sweep) share it
+_MADE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _compiled(engine, key, make: Callable, what: str):
+    """(code, source, names) of ``make()``'s (source, names) for ``engine``'s plan and
+    ``key``, compiled once per plan; None if ``make()`` is."""
+    known = _MADE.setdefault(engine.plan, {})
+    if key not in known:
+        found = make()
+        known[key] = None if found is None else (
+            compile(found[0], f"<{what} of {engine.system.name}>", "exec"), *found)
+    return known[key]
+
+
+def fused_rk4(engine, p, needed=None, key=None):
     """``step(t, X, h) -> X`` (one RK4 step, a list) of the run's Pass ``p``
     (:func:`fused_rk4_source`); it raises where the reference path must run the step again
-    (an exception, ``Fallback``). None if the step cannot be printed."""
-    found = fused_rk4_source(engine, p, needed)
+    (an exception, ``Fallback``). None if the step cannot be printed. ``key``: what
+    identifies ``p`` among the plan's passes (its read set; None: not shared)."""
+    if key is None:
+        found = fused_rk4_source(engine, p, needed)
+        found = None if found is None else (compile(found[0], "<RK4 step>", "exec"), *found)
+    else:
+        found = _compiled(engine, ("rk4", key, needed),
+                          lambda: fused_rk4_source(engine, p, needed), "fused RK4 step")
     if found is None:
         return None
-    step, source = _made(engine, found, "RK4 step")
+    code, source, env = found
+    namespace = dict(env)
+    exec(code, namespace)
+    step = namespace["make"](list(engine.components.values()))
     step.source = source
     return step
 
@@ -487,7 +516,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     lines += ["        " + line for line in head + body]
     lines.append("    macro.bind = bind")
     lines.append("    return macro")
-    env["groups"] = groups
+    env["groups"] = [_where(p, g) for g in groups]  # resolved in each engine's own pass
     return "\n".join(lines) + "\n", env
 
 
@@ -538,21 +567,53 @@ def _unchanged_groups(engine, p, native) -> tuple[set, set]:
     return unchanged, dynamic
 
 
-def fused_macro_step(engine, p, ops):
+def fused_macro_step(engine, p, ops, key=None):
     """``macro(t, h, t_end)``: the Gauss-Seidel macro step and the output pass of the bound
     Pass ``p`` (:func:`macro_step_source`); ``ops``: the engine's reference operations
     ``(pull(comp), step(comp, t, h), refresh(t, group), evaluate(t, group), iterate(t,
     groups))`` (a refresh evaluates a group, an evaluation pulls its inputs first). None if
-    no component is native."""
-    found = macro_step_source(engine, p)
+    no component is native. ``key``: what identifies ``p`` among the plan's passes (its read
+    set; None: not shared), for the source made once per plan."""
+    if key is None:
+        found = macro_step_source(engine, p)
+        found = None if found is None else (compile(found[0], "<macro step>", "exec"), *found)
+    else:
+        found = _compiled(engine, ("macro", key), lambda: macro_step_source(engine, p),
+                          "macro step")
     if found is None:
         return None
-    source, env = found
-    groups = env.pop("groups")
-    exec(compile(source, f"<macro step of {engine.system.name}>", "exec"), env)
-    macro = env["make"](list(engine.components.values()), groups, ops)
+    code, source, env = found
+    namespace = dict(env)
+    groups = [_group_at(p, where) for where in namespace.pop("groups")]
+    exec(code, namespace)
+    macro = namespace["make"](list(engine.components.values()), groups, ops)
     macro.source = source
     return macro
+
+
+def _where(p, g) -> tuple:
+    """The place of the OutputGroup ``g`` in the Pass ``p``: ('step', i, k) for the k-th
+    refresh of step i, ('segment', i, k) for member k of segment i (-1: the segment)."""
+    for i, (_, refresh) in enumerate(p.steps):
+        for k, r in enumerate(refresh):
+            if r is g:
+                return ("step", i, k)
+    for i, segment in enumerate(p.segments):
+        if segment is g:
+            return ("segment", i, -1)
+        if isinstance(segment, list):
+            for k, member in enumerate(segment):
+                if member is g:
+                    return ("segment", i, k)
+    raise ValueError(f"{g} is not a group of the pass")
+
+
+def _group_at(p, where: tuple):
+    """The OutputGroup of the Pass ``p`` at ``where`` (:func:`_where`)."""
+    kind, i, k = where
+    if kind == "step":
+        return p.steps[i][1][k]
+    return p.segments[i] if k < 0 else p.segments[i][k]
 
 
 __all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_rk4",

@@ -191,7 +191,60 @@ def simplify(lines: list, keep: Optional[set] = None, exported: frozenset = froz
                      and isinstance(n.ctx, ast.Load)}
             kept.append(node)
         out = kept[::-1]
-    return [text for node in out for text in ast.unparse(node).splitlines()]
+    return [ast.unparse(node) for node in out]  # one statement each
+
+
+def reuse_names(lines: list, fixed: set) -> list:
+    """Straight-line ``lines`` (every name assigned once, :func:`simplify`'s output) with
+    each assigned name not in ``fixed`` renamed to a name whose value is no longer read
+    (``_r0``, ``_r1``...): a value is then released as soon as it is dead, so that far fewer
+    floats are alive at once (Python recycles their memory: faster). The same values."""
+    nodes = [ast.parse(line).body[0] for line in lines]
+    last: dict = {}
+    for k, node in enumerate(nodes):
+        for n in ast.walk(node):
+            if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load):
+                last[n.id] = k
+    free: list = []
+    names: dict = {}  # original -> register
+    holder: dict = {}  # register -> the original whose value it holds now
+    count = [0]
+
+    class Rename(ast.NodeTransformer):
+        def visit_Name(self, n):
+            if n.id in names:
+                return ast.copy_location(ast.Name(names[n.id], n.ctx), n)
+            return n
+
+    out = []
+    for k, node in enumerate(nodes):
+        if isinstance(node, ast.Assign):
+            node.value = Rename().visit(node.value)
+        else:
+            node = Rename().visit(node)
+        # the values read here for the last time: their registers are free from now on
+        for n in ast.walk(node):
+            if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load):
+                original = holder.get(n.id)
+                if original is not None and last.get(original) == k and n.id not in free:
+                    free.append(n.id)
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
+                isinstance(node.targets[0], ast.Name) and node.targets[0].id not in fixed:
+            original = node.targets[0].id
+            if free:
+                register = free.pop()
+            else:
+                register = f"_r{count[0]}"
+                count[0] += 1
+            names[original] = register
+            holder[register] = original
+            node.targets[0] = ast.Name(register, ast.Store())
+            if original not in last:  # never read: free again at once
+                free.append(register)
+        elif isinstance(node, ast.Assign):
+            node.targets = [Rename().visit(t) for t in node.targets]
+        out.append(ast.unparse(node))
+    return out  # one statement each
 
 
 def _pure(node) -> bool:
@@ -244,4 +297,4 @@ def hoist(lines: list, constant: set, name) -> tuple[list, list]:
     return kept, moved
 
 
-__all__ = ["inline", "simplify", "hoist", "Inlined", "MATH"]
+__all__ = ["inline", "simplify", "hoist", "reuse_names", "Inlined", "MATH"]
