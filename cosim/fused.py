@@ -229,6 +229,7 @@ def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
 #: plan -> {what and the pass's key: (compiled source, source, names) or None}: a generated
 #: step depends on the plan's structure only (parameters are read when it runs), so the
 #: systems sharing a plan (cosim.plan's cache: a repeated simulate, a sweep) share it
+SSA = True
 _MADE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
@@ -345,7 +346,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
 
     lines = ["def make(comps, groups, ops):",
              "    pull, step, refresh, evaluate, iterate = ops"]
-    head = []  # bound at every call: the components' buffers and parameters
+    head = []  # bound once per run (bind): the components' buffers, which stay the same lists
     for i, c in enumerate(comps):
         lines.append(f"    c{i} = comps[{i}]")
         head.append(f"u{i} = c{i}.u; y{i} = c{i}.y")
@@ -390,10 +391,13 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         return [], [f"_p{i}_{k}" for k in range(len(comp.block.parameter_args))]
 
     def once(lines: list) -> list:
-        """``lines`` without what they compute of the parameters alone (moved to bind)."""
-        kept, moved = hoist(lines, constant, lambda: f"_k{next(hoisted)}")
+        """``lines`` (one part: straight-line, each local assigned once) with what repeats
+        computed once (the tracker's step and outputs share the sine and cosine of the
+        heading), what they compute of the parameters alone moved to bind, the rest renamed
+        to reuse dead names."""
+        kept, moved = hoist(simplify(lines), constant, lambda: f"_k{next(hoisted)}")
         bound.extend(moved)
-        return kept
+        return [line for statement in reuse_names(kept, set()) for line in statement.splitlines()]
 
     slot = [0]  # the functions of one part: their locals' prefixes. The parts use the same
     # names: a value of the part before is released when its name is assigned again, which
@@ -402,7 +406,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     def call(fn, what, args) -> tuple[list, list]:
         """(lines, result names) of ``fn`` with ``args``: inlined, else called."""
         slot[0] += 1
-        done = inline(fn, f"_{what}{slot[0]}_", args, taken, ssa=False)
+        done = inline(fn, f"_{what}{slot[0]}_", args, taken, ssa=SSA)
         if done is not None:
             return done.lines, done.results
         name = f"{what}{next(fresh)}"
@@ -410,8 +414,9 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         printed = [a if isinstance(a, str) else f"[{', '.join(a)}]" for a in args]
         return [f"_r{name} = {name}({', '.join(printed)})"], f"_r{name}"
 
-    def outputs_of(fn, i, g, time, xs, us, qs) -> list:
-        """Lines computing group g of component i into y{i}, checked finite."""
+    def outputs_of(fn, i, g, time, xs, us, qs, known=()) -> list:
+        """Lines computing group g of component i into y{i}, checked finite (but for the
+        values ``known`` to be)."""
         lines, results = call(fn, "g", [time, xs, us, qs])
         idx = list(g.indices)
         if isinstance(results, str):  # called: its list, as the reference writes it
@@ -422,7 +427,8 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
                 lines.append(f"for k, w in zip({idx!r}, {results}): y{i}[k] = w")
             return lines + [f"if not isfinite(sum({results})): raise Fallback"]
         lines += [f"y{i}[{a}] = {r}" for a, r in zip(idx, results)]
-        checked = [r for r in results if r.isidentifier()]
+        checked = list(dict.fromkeys(r for r in results if r.isidentifier() and
+                                     r not in known))  # each value once
         if checked:
             lines.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
         return lines
@@ -463,7 +469,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             part.append(f"c{i}.x = [{', '.join(xs)}]")
         for g in refresh:
             fn = comp.output_group(g.outputs)[0]
-            part += outputs_of(fn, i, g, "t_end", xs, us, qs)
+            part += outputs_of(fn, i, g, "t_end", xs, us, qs, set(xs) if stateful else ())
         body.append("try:")
         body += ["    " + line for line in once(part)]
         if comp.name in refreshed:
@@ -505,15 +511,15 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         body.append(f"    evaluate(t_end, {ref(segment)})")
 
     lines += [f"    G{k} = groups[{k}]" for k in range(len(groups))]
-    cells = sorted(constant)
+    cells = sorted(constant) + [n for i in range(len(comps)) for n in (f"u{i}", f"y{i}")]
     for k in range(0, len(cells), 8):
         lines.append(f"    {' = '.join(cells[k:k + 8])} = None")
     lines.append("    def bind():")
     for k in range(0, len(cells), 8):
         lines.append(f"        nonlocal {', '.join(cells[k:k + 8])}")
-    lines += ["        " + line for line in bound] + ["        return macro"]
+    lines += ["        " + line for line in head + bound] + ["        return macro"]
     lines.append("    def macro(t, h, t_end):")
-    lines += ["        " + line for line in head + body]
+    lines += ["        " + line for line in body]
     lines.append("    macro.bind = bind")
     lines.append("    return macro")
     env["groups"] = [_where(p, g) for g in groups]  # resolved in each engine's own pass

@@ -293,8 +293,8 @@ def hoist(lines: list, constant: set, name) -> tuple[list, list]:
             constant.add(new)
             moved.append(f"{new} = {ast.unparse(node.value)}")
             continue
-        kept.extend(ast.unparse(node).splitlines())
-    return kept, moved
+        kept.append(ast.unparse(node))
+    return kept, moved  # one statement each
 
 
 __all__ = ["inline", "simplify", "hoist", "reuse_names", "Inlined", "MATH"]

@@ -86,7 +86,7 @@ def test_scaled_connections_substeps_and_a_second_run_bit_identical():
     assert_identical(fast, reference)
     macro = engine.macro_step(engine.everything)
     assert "0.7 * " in macro.source and "+ 0.01" in macro.source  # the transfer inlined
-    assert "h / 3" in macro.source and "t + 2 * dt" in macro.source  # the PI's 3 substeps
+    assert "h / 3" in macro.source and "t + 2 * " in macro.source  # the PI's 3 substeps
     s["msd"].set_parameters(k=9.0)  # a second run of the same engine, new parameters
     assert_identical(engine.run(0.0, 4.0, 0.01, 0.01, record),
                      CosimEngine(s, fused=False).run(0.0, 4.0, 0.01, 0.01, record))
