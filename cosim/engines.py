@@ -421,6 +421,7 @@ class MonolithicEngine(PythonEngine):
         self.fused = bool(fused)
         self._stages: dict = {}  # id of a Pass -> its fused stage (None: not fusable)
         self._rk4: dict = {}  # id of a Pass -> its generated whole RK4 step (None: stages)
+        self._first: dict = {}  # the same, its first stage's outputs read from the buffers
         self._outputs: dict = {}  # id of a Pass's segments -> its fused output evaluation
 
     @property
@@ -449,7 +450,22 @@ class MonolithicEngine(PythonEngine):
             self.pull_inputs(comp)
         return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
 
+    def stepper(self, p: Pass) -> Callable:
+        """As :meth:`PythonEngine.stepper`: each step starts where the output pass before it
+        left the outputs, which the generated step's first stage reads (fused)."""
+        advance, evaluate, segments = self._advance, self.evaluate_outputs, p.segments
+
+        def step(t, h, t_end):
+            advance(t, h, t_end, p, True)
+            evaluate(t_end, segments)
+        return step
+
     def advance(self, t, h, t_end, p):
+        self._advance(t, h, t_end, p, False)
+
+    def _advance(self, t, h, t_end, p, after_outputs: bool) -> None:
+        """:meth:`advance`; ``after_outputs``: the components' outputs are those of ``p`` at
+        (t, the states), as the output pass left them."""
         if not self.blocks:
             return
         X = [v for c in self.blocks for v in c.x]
@@ -458,9 +474,10 @@ class MonolithicEngine(PythonEngine):
         start = X
         whole = self.whole_step(p)
         if whole is not None:
+            first = self._first.get(id(p)) if after_outputs else None
             try:
                 for k in range(self.substeps):
-                    X = whole(t + k * dt, X, dt)
+                    X = (first if k == 0 and first is not None else whole)(t + k * dt, X, dt)
             except Exception:  # an exception or a non-finite output: the reference reports
                 X = [math.nan]
         elif stage is not None:
@@ -506,8 +523,10 @@ class MonolithicEngine(PythonEngine):
             if self._stages[key] is not None:  # the stages' step, inlined where it can be
                 from .fused import fused_rk4
                 self._rk4[key] = fused_rk4(self, p, self.plan.connected, self.read_of(p))
+                self._first[key] = fused_rk4(self, p, self.plan.connected, self.read_of(p),
+                                             buffered=True)
             from .fused import fused_outputs
-            found = fused_outputs(self, p)
+            found = fused_outputs(self, p, self.read_of(p))
             if found is not None:
                 self._outputs[id(p.segments)] = found
         return self._stages[key]

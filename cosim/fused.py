@@ -104,7 +104,7 @@ def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] |
     return "\n".join(lines) + "\n", env
 
 
-def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
+def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict] | None:
     """(source of ``make(comps) -> step(t, X, h)``, the names it needs): one whole RK4 step
     of h [s] from (t, X) of the MonolithicEngine ``engine`` with its bound Pass ``p``,
     returning the new state vector (a list), every block's generated functions inlined
@@ -116,7 +116,12 @@ def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
     the step fills): the same operations on the same values, so the same bits. A stage whose
     outputs are not all finite raises ``Fallback``. None where a stage cannot be printed so:
     an algebraic loop, a function that cannot be inlined, or an input read before the value
-    it copies is computed in the stage (the reference then reads the buffer)."""
+    it copies is computed in the stage (the reference then reads the buffer).
+
+    ``buffered``: the first stage's outputs are read from the components' buffers, for a
+    step whose (t, X) is where the output pass before it left them (the run's step after
+    its output point: the same functions at the same time, states and inputs, so the same
+    values), the C engine's first stage reused from the output refresh."""
     from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
 
     comps = list(engine.components.values())
@@ -191,6 +196,12 @@ def fused_rk4_source(engine, p, needed=None) -> tuple[str, dict] | None:
                                               for o in (outputs or comp.outputs)):
                 continue
             fn, idx, _ = comp.output_group(outputs)
+            if buffered and k == 1:  # computed (and checked) by the output pass before
+                i = number[comp.name]
+                for a in idx:
+                    y[(comp.name, a)] = name = fresh("y")
+                    body.append(f"{name} = c{i}.y[{a}]")
+                continue
             done = inline(fn, fresh("g") + "_", [tz, xs(comp), u[comp.name],
                                                  params[comp.name]], taken)
             if done is None:
@@ -244,17 +255,19 @@ def _compiled(engine, key, make: Callable, what: str):
     return known[key]
 
 
-def fused_rk4(engine, p, needed=None, key=None):
+def fused_rk4(engine, p, needed=None, key=None, buffered=False):
     """``step(t, X, h) -> X`` (one RK4 step, a list) of the run's Pass ``p``
     (:func:`fused_rk4_source`); it raises where the reference path must run the step again
     (an exception, ``Fallback``). None if the step cannot be printed. ``key``: what
-    identifies ``p`` among the plan's passes (its read set; None: not shared)."""
+    identifies ``p`` among the plan's passes (its read set; None: not shared); ``buffered``:
+    its first stage's outputs read from the buffers (:func:`fused_rk4_source`)."""
     if key is None:
-        found = fused_rk4_source(engine, p, needed)
+        found = fused_rk4_source(engine, p, needed, buffered)
         found = None if found is None else (compile(found[0], "<RK4 step>", "exec"), *found)
     else:
-        found = _compiled(engine, ("rk4", key, needed),
-                          lambda: fused_rk4_source(engine, p, needed), "fused RK4 step")
+        found = _compiled(engine, ("rk4", key, needed, buffered),
+                          lambda: fused_rk4_source(engine, p, needed, buffered),
+                          "fused RK4 step")
     if found is None:
         return None
     code, source, env = found
@@ -293,15 +306,91 @@ def fused_stage(engine, p, needed=None):
     return stage
 
 
-def fused_outputs(engine, p):
+def outputs_source(engine, p) -> tuple[str, dict] | None:
+    """(source of ``make(comps) -> outputs(t)``, the names it needs): every output of the
+    Pass ``p`` of the MonolithicEngine ``engine`` at the blocks' current states, written into
+    their ``y`` (and the inputs pulled into their ``u``) as the reference's output pass
+    writes them, every block's functions inlined, the values computed in the pass read from
+    locals, repeated expressions computed once; ``Fallback`` if a value is not finite. None
+    where it cannot be printed so (an algebraic loop, a function that cannot be inlined)."""
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    if any(isinstance(segment, list) for segment in p.segments):
+        return None
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    lines = ["def make(comps):"]
+    lines += [f"    c{i} = comps[{i}]; u{i} = c{i}.u; y{i} = c{i}.y" for i in range(len(comps))]
+    lines.append("    def outputs(t):")
+    body, values, states, checked, taken = [], {}, {}, [], {"t"}
+    counter = iter(range(1 << 30))
+    for i, c in enumerate(comps):
+        if c.block.parameter_args:
+            body.append(f"[{', '.join(f'_q{i}_{k}' for k in range(len(c.block.parameter_args)))}]"
+                        f" = c{i}.block.parameter_args")
+    for segment in p.segments:
+        comp = segment.component
+        i = number[comp.name]
+        us = []
+        for b in range(len(comp.u)):
+            us.append(f"_v{i}_{b}")
+        body.append(f"[{', '.join(us)}] = u{i}" if us else "pass")
+        for src, s, d, linear in engine.incoming(comp.name):
+            j = number[src.name]
+            pairs = [(s, d)] if isinstance(s, int) else \
+                zip(range(s.start, s.stop), range(d.start, d.stop))
+            for a, b in pairs:
+                value = values.get((j, a), f"y{j}[{a}]")
+                if linear is not None:
+                    value = f"{linear[0]!r} * {value} + {linear[1]!r}"
+                name = f"_u{next(counter)}"
+                body += [f"{name} = {value}", f"u{i}[{b}] = {name}"]
+                us[b] = name
+        if comp.name not in states:
+            states[comp.name] = [f"_x{i}_{e}" for e in range(comp.block.n_states)]
+            if states[comp.name]:
+                body.append(f"[{', '.join(states[comp.name])}] = c{i}.x")
+        fn, idx, _ = comp.output_group(segment.outputs)
+        done = inline(fn, f"_g{next(counter)}_", ["t", states[comp.name], us,
+                                                  [f"_q{i}_{k}" for k in
+                                                   range(len(comp.block.parameter_args))]],
+                      taken)
+        if done is None:
+            return None
+        body += done.lines
+        for a, value in zip(idx, done.results):
+            body.append(f"y{i}[{a}] = {value}")
+            values[(i, a)] = value
+            if value.isidentifier() and value not in checked:
+                checked.append(value)
+    if checked:
+        body.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+    lines += ["        " + line for statement in reuse_names(simplify(body), set())
+              for line in statement.splitlines()]
+    lines.append("    return outputs")
+    return "\n".join(lines) + "\n", env
+
+
+def fused_outputs(engine, p, key=None):
     """``outputs(t)``: every output of the Pass ``p`` at the blocks' current states, written
     into their ``y`` as :meth:`cosim.engines.PythonEngine.evaluate_outputs` does (the same
-    functions in the same order), falling back to it for a time that raises; None if the
-    pass cannot be fused."""
-    found = fused_stage_source(engine, p, rates=False)
-    if found is None:
-        return None
-    fast, source = _made(engine, found, "outputs")
+    functions in the same order: :func:`outputs_source`, else the calls of
+    :func:`fused_stage_source`), falling back to it for a time that raises; None if the pass
+    cannot be fused. ``key``: what identifies ``p`` among the plan's passes (None: not
+    shared)."""
+    found = None
+    if key is not None:
+        found = _compiled(engine, ("outputs", key), lambda: outputs_source(engine, p),
+                          "fused outputs")
+    if found is not None:
+        code, source, env = found
+        namespace = dict(env)
+        exec(code, namespace)
+        fast = namespace["make"](list(engine.components.values()))
+    else:
+        found = fused_stage_source(engine, p, rates=False)
+        if found is None:
+            return None
+        fast, source = _made(engine, found, "outputs")
     reference = engine.reference_outputs
 
     def outputs(t):
