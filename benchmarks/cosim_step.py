@@ -41,7 +41,8 @@ STEP = 1e-3
 TOLERANCES = {"default (rtol 1e-3)": (1e-3, 1e-6), "rtol 1e-10": (peers.RTOL, peers.ATOL)}
 
 
-def _load() -> str:
+def load_average() -> str:
+    """The load averages over 1, 5 and 15 min, as text."""
     try:
         return ", ".join(f"{v:.2f}" for v in os.getloadavg())
     except OSError:  # pragma: no cover
@@ -108,7 +109,7 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     stop, repeat = args.stop, max(1, args.repeat)
     print(f"machine: {machine()}")
-    print(f"load average at start: {_load()}")
+    print(f"load average at start: {load_average()}")
     system = duct_cleaning("reproduction")
 
     def cosim(fused, record=RECORD):
@@ -188,7 +189,7 @@ def main(argv=None) -> dict:
         report[f"cosim engine of {args.before}"] = {"seconds": round(best["before"], 3),
                                                    "position_difference_m": moved}
         report["speed-up vs before"] = round(best["before"] / gen, 2)
-    print(f"load average at end: {_load()}")
+    print(f"load average at end: {load_average()}")
     report["speed-up"] = round(best[names[0]] / gen, 2)
     report["vs python-control fused nlsys"] = round(pc / gen, 2)
     return report

@@ -12,7 +12,6 @@ loop, 60 s at 1 ms, every output recorded every step, each entry warmed up (1 s)
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 import numpy as np
@@ -21,14 +20,7 @@ from cosim.duct.scenarios import duct_cleaning
 from cosim.engines import MonolithicEngine
 
 from .common import machine
-from .cosim_step import Checkout
-
-
-def _load() -> str:
-    try:
-        return ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:  # pragma: no cover
-        return "n/a"
+from .cosim_step import Checkout, load_average
 
 
 def main(argv=None) -> dict:
@@ -39,7 +31,7 @@ def main(argv=None) -> dict:
                         help="also time the monolithic engine of this git revision")
     args = parser.parse_args(argv)
     print(f"machine: {machine()}")
-    print(f"load average at start: {_load()}")
+    print(f"load average at start: {load_average()}")
     system = duct_cleaning("reproduction")
     engines = {}
     for fused in (False, True):
@@ -71,7 +63,7 @@ def main(argv=None) -> dict:
         report.update({f"monolithic of {args.before}_s": round(times["before"], 3),
                        "speed-up vs before": round(times["before"] / times[True], 2),
                        "position difference to before_m": moved})
-    report["load average at end"] = _load()
+    report["load average at end"] = load_average()
     print(report)
     return report
 

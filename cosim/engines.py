@@ -347,7 +347,9 @@ class CosimEngine(PythonEngine):
 
     def macro_step(self, p: Pass) -> Optional[Callable]:
         """The generated ``macro(t, h, t_end)`` of the run's Pass ``p`` (built once per Pass),
-        or None where the reference path runs (``fused=False``, Jacobi, no native block)."""
+        or None where the reference path runs (``fused=False``, Jacobi, no native block).
+        ``macro.bind()`` (returning it) reads the parameters and the buffers for a run; the
+        run's :meth:`stepper` calls it."""
         if not self.fused or self.order != "gauss-seidel":
             return None
         key = id(p)

@@ -13,6 +13,12 @@ The co-simulation engine's macro step likewise (:func:`fused_macro_step`): one g
 function per pass performs :meth:`cosim.engines.CosimEngine.advance` (Gauss-Seidel) and the
 output pass after it, native blocks inline, everything else through the engine's per-block
 operations; bit-identical to them (tests/test_macro_step.py).
+
+Where the blocks' functions can be printed inline (:mod:`cosim.inline`), the monolithic
+engine's whole RK4 step (:func:`fused_rk4`) and its output pass (:func:`outputs_source`) are
+one straight-line function each, and the macro step prints every native block's functions
+inline; what they compute of the parameters alone, and repetitions, are computed once. The
+generated source depends on the plan's structure only and is made once per plan and pass.
 """
 from __future__ import annotations
 
@@ -28,6 +34,13 @@ class Fallback(Exception):
     """A fused stage met something the reference path reports (a non-finite output)."""
 
 
+def transfer_pairs(s, d) -> list:
+    """(source element, target element) of a transfer of ``incoming`` (index or slice)."""
+    if isinstance(s, int):
+        return [(s, d)]
+    return list(zip(range(s.start, s.stop), range(d.start, d.stop)))
+
+
 def pull_lines(engine, comp, number: dict) -> list:
     """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed one
     element per line (``u4[2] = y1[5]``: a slice assignment builds a list and costs several
@@ -36,9 +49,7 @@ def pull_lines(engine, comp, number: dict) -> list:
     i, lines = number[comp.name], []
     for src, s, d, linear in engine.incoming(comp.name):
         j = number[src.name]
-        pairs = [(s, d)] if isinstance(s, int) else \
-            zip(range(s.start, s.stop), range(d.start, d.stop))
-        for a, b in pairs:
+        for a, b in transfer_pairs(s, d):
             value = f"y{j}[{a}]" if linear is None else \
                 f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
             lines.append(f"u{i}[{b}] = {value}")
@@ -174,9 +185,7 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
 
         def pull(comp):
             for src, s, d, linear in engine.incoming(comp.name):
-                pairs = [(s, d)] if isinstance(s, int) else \
-                    zip(range(s.start, s.stop), range(d.start, d.stop))
-                for a, b in pairs:
+                for a, b in transfer_pairs(s, d):
                     value = y.get((src.name, a))
                     if value is not None and linear is not None:
                         name = fresh("u")
@@ -336,9 +345,7 @@ def outputs_source(engine, p) -> tuple[str, dict] | None:
         body.append(f"[{', '.join(us)}] = u{i}" if us else "pass")
         for src, s, d, linear in engine.incoming(comp.name):
             j = number[src.name]
-            pairs = [(s, d)] if isinstance(s, int) else \
-                zip(range(s.start, s.stop), range(d.start, d.stop))
-            for a, b in pairs:
+            for a, b in transfer_pairs(s, d):
                 value = values.get((j, a), f"y{j}[{a}]")
                 if linear is not None:
                     value = f"{linear[0]!r} * {value} + {linear[1]!r}"
@@ -455,9 +462,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         names = [f"_w{b}" if b in free[comp.name] else None for b in range(len(comp.u))]
         for src, s, d, linear in engine.incoming(comp.name):
             j = number[src.name]
-            pairs = [(s, d)] if isinstance(s, int) else \
-                zip(range(s.start, s.stop), range(d.start, d.stop))
-            for a, b in pairs:
+            for a, b in transfer_pairs(s, d):
                 value = f"y{j}[{a}]" if linear is None else \
                     f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
                 out += [f"_u{b} = {value}", f"u{i}[{b}] = _u{b}"]
@@ -712,5 +717,5 @@ def _group_at(p, where: tuple):
 
 
 __all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_rk4",
-           "fused_rk4_source", "fused_macro_step",
-           "macro_step_source", "pull_lines", "Fallback"]
+           "fused_rk4_source", "outputs_source", "fused_macro_step",
+           "macro_step_source", "pull_lines", "transfer_pairs", "Fallback"]
