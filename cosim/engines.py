@@ -21,6 +21,7 @@ system is in progress is refused.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from contextlib import contextmanager
 from math import isfinite
@@ -147,6 +148,15 @@ class PythonEngine(Engine):
         if found is None:
             found = self._passes[read] = self._bind(self.plan.evaluation(read))
         return found
+
+    def read_of(self, p: Pass) -> Optional[tuple]:
+        """(the outputs read,) that :meth:`bound` made the Pass ``p`` for (None: read
+        everything), or None if ``p`` is not one of this engine's: what identifies a pass
+        among the passes of the plan."""
+        for read, known in self._passes.items():
+            if known is p:
+                return (read,)
+        return None
 
     def _bind(self, evaluation: Evaluation) -> Pass:
         comps = self.components
@@ -312,6 +322,8 @@ class PythonEngine(Engine):
                 raise failure from err
             finally:
                 for comp in self.components.values():
+                    if isinstance(comp, BlockComponent):  # the generated steps wrote y and x
+                        comp.forget()  # behind evaluate's memo: a later call computes anew
                     comp.terminate()
         return recorder.result()
 
@@ -335,7 +347,9 @@ class CosimEngine(PythonEngine):
 
     def macro_step(self, p: Pass) -> Optional[Callable]:
         """The generated ``macro(t, h, t_end)`` of the run's Pass ``p`` (built once per Pass),
-        or None where the reference path runs (``fused=False``, Jacobi, no native block)."""
+        or None where the reference path runs (``fused=False``, Jacobi, no native block).
+        ``macro.bind()`` (returning it) reads the parameters and the buffers for a run; the
+        run's :meth:`stepper` calls it."""
         if not self.fused or self.order != "gauss-seidel":
             return None
         key = id(p)
@@ -346,11 +360,17 @@ class CosimEngine(PythonEngine):
                    lambda t, g: self._evaluate_group(t, g.component, g.outputs, g.indices,
                                                      g.slice),
                    self._iterate_loop)
-            self._macros[key] = fused_macro_step(self, p, ops)
+            self._macros[key] = fused_macro_step(self, p, ops, self.read_of(p))
         return self._macros[key]
 
     def stepper(self, p: Pass) -> Callable:
-        return self.macro_step(p) or PythonEngine.stepper(self, p)
+        macro = self.macro_step(p)
+        if macro is not None:
+            try:  # the run's parameters, and what the step computes of them alone
+                return macro.bind()
+            except Exception:  # e.g. a division by a parameter: the reference reports it
+                pass
+        return PythonEngine.stepper(self, p)
 
     def advance(self, t, h, t_end, p):
         if self.order == "jacobi":
@@ -380,9 +400,11 @@ class CosimEngine(PythonEngine):
 class MonolithicEngine(PythonEngine):
     """All native states in one ODE, classical RK4 with ``substeps`` per macro step.
 
-    ``fused`` (default True): each RK4 stage is one generated function of the plan's pass
-    (:mod:`cosim.fused`), bit-identical to the per-block reference path :meth:`rates`
-    (``fused=False``), which stays the readable definition."""
+    ``fused`` (default True): each RK4 step is one generated function of the plan's pass,
+    every block's generated functions inlined (:func:`cosim.fused.fused_rk4`), or where that
+    cannot be printed each RK4 stage is one (:func:`cosim.fused.fused_stage`); both are
+    bit-identical to the per-block reference path :meth:`rates` (``fused=False``), which
+    stays the readable definition and runs again a step that fails."""
 
     name = "monolithic"
 
@@ -400,6 +422,8 @@ class MonolithicEngine(PythonEngine):
         self.blocks = [comp for comp, _ in self._spans]
         self.fused = bool(fused)
         self._stages: dict = {}  # id of a Pass -> its fused stage (None: not fusable)
+        self._rk4: dict = {}  # id of a Pass -> its generated whole RK4 step (None: stages)
+        self._first: dict = {}  # the same, its first stage's outputs read from the buffers
         self._outputs: dict = {}  # id of a Pass's segments -> its fused output evaluation
 
     @property
@@ -428,14 +452,37 @@ class MonolithicEngine(PythonEngine):
             self.pull_inputs(comp)
         return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
 
+    def stepper(self, p: Pass) -> Callable:
+        """As :meth:`PythonEngine.stepper`: each step starts where the output pass before it
+        left the outputs, which the generated step's first stage reads (fused)."""
+        advance, evaluate, segments = self._advance, self.evaluate_outputs, p.segments
+
+        def step(t, h, t_end):
+            advance(t, h, t_end, p, True)
+            evaluate(t_end, segments)
+        return step
+
     def advance(self, t, h, t_end, p):
+        self._advance(t, h, t_end, p, False)
+
+    def _advance(self, t, h, t_end, p, after_outputs: bool) -> None:
+        """:meth:`advance`; ``after_outputs``: the components' outputs are those of ``p`` at
+        (t, the states), as the output pass left them."""
         if not self.blocks:
             return
         X = [v for c in self.blocks for v in c.x]
         dt = h / self.substeps
         stage = self._stage(p)
         start = X
-        if stage is not None:
+        whole = self.whole_step(p)
+        if whole is not None:
+            first = self._first.get(id(p)) if after_outputs else None
+            try:
+                for k in range(self.substeps):
+                    X = (first if k == 0 and first is not None else whole)(t + k * dt, X, dt)
+            except Exception:  # an exception or a non-finite output: the reference reports
+                X = [math.nan]
+        elif stage is not None:
             for k in range(self.substeps):
                 X = rk4_step(stage, t + k * dt, X, dt)
         if stage is None or not isfinite(sum(X)):  # a failure: reported by the reference
@@ -457,6 +504,13 @@ class MonolithicEngine(PythonEngine):
         """The per-block reference path of :meth:`evaluate_outputs`."""
         PythonEngine.evaluate_outputs(self, t, segments)
 
+    def whole_step(self, p: Pass) -> Optional[Callable]:
+        """The generated ``step(t, X, h) -> X`` of the run's Pass ``p``: one RK4 step of the
+        whole system, every block's functions inlined (:func:`cosim.fused.fused_rk4`); None
+        where the fused stages (or the reference path) run."""
+        self._stage(p)
+        return self._rk4.get(id(p))
+
     def _stage(self, p: Pass):
         """The fused stage of ``p`` (built once per Pass; None: the reference path)."""
         if not self.fused:
@@ -468,8 +522,13 @@ class MonolithicEngine(PythonEngine):
             # are evaluated at the output points (a non-finite unconnected output is then
             # found there, at the end of its step)
             self._stages[key] = fused_stage(self, p, self.plan.connected)
+            if self._stages[key] is not None:  # the stages' step, inlined where it can be
+                from .fused import fused_rk4
+                self._rk4[key] = fused_rk4(self, p, self.plan.connected, self.read_of(p))
+                self._first[key] = fused_rk4(self, p, self.plan.connected, self.read_of(p),
+                                             buffered=True)
             from .fused import fused_outputs
-            found = fused_outputs(self, p)
+            found = fused_outputs(self, p, self.read_of(p))
             if found is not None:
                 self._outputs[id(p.segments)] = found
         return self._stages[key]

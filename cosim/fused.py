@@ -13,33 +13,46 @@ The co-simulation engine's macro step likewise (:func:`fused_macro_step`): one g
 function per pass performs :meth:`cosim.engines.CosimEngine.advance` (Gauss-Seidel) and the
 output pass after it, native blocks inline, everything else through the engine's per-block
 operations; bit-identical to them (tests/test_macro_step.py).
+
+Where the blocks' functions can be printed inline (:mod:`cosim.inline`), the monolithic
+engine's whole RK4 step (:func:`fused_rk4`) and its output pass (:func:`outputs_source`) are
+one straight-line function each, and the macro step prints every native block's functions
+inline; what they compute of the parameters alone, and repetitions, are computed once. The
+generated source depends on the plan's structure only and is made once per plan and pass.
 """
 from __future__ import annotations
 
+import weakref
 from math import isfinite
+from typing import Callable
 
-from .component import BlockComponent
+from .component import BlockComponent, as_slice
+from .inline import MATH, hoist, inline, reuse_names, simplify
 
 
 class Fallback(Exception):
     """A fused stage met something the reference path reports (a non-finite output)."""
 
 
+def transfer_pairs(s, d) -> list:
+    """(source element, target element) of a transfer of ``incoming`` (index or slice)."""
+    if isinstance(s, int):
+        return [(s, d)]
+    return list(zip(range(s.start, s.stop), range(d.start, d.stop)))
+
+
 def pull_lines(engine, comp, number: dict) -> list:
-    """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed:
-    ``u{i}``/``y{j}`` are the buffers of the components numbered ``number[name]``."""
+    """The lines of :meth:`cosim.engines.PythonEngine.pull_inputs` for ``comp``, printed one
+    element per line (``u4[2] = y1[5]``: a slice assignment builds a list and costs several
+    times the element copies of a short run); ``u{i}``/``y{j}`` are the buffers of the
+    components numbered ``number[name]``. The same values as the reference's copies."""
     i, lines = number[comp.name], []
     for src, s, d, linear in engine.incoming(comp.name):
         j = number[src.name]
-        if isinstance(s, int):
-            value = f"y{j}[{s}]" if linear is None else \
-                f"{linear[0]!r} * y{j}[{s}] + {linear[1]!r}"
-            lines.append(f"u{i}[{d}] = {value}")
-        elif linear is None:
-            lines.append(f"u{i}[{d.start}:{d.stop}] = y{j}[{s.start}:{s.stop}]")
-        else:
-            lines.append(f"u{i}[{d.start}:{d.stop}] = [{linear[0]!r} * v + {linear[1]!r} "
-                         f"for v in y{j}[{s.start}:{s.stop}]]")
+        for a, b in transfer_pairs(s, d):
+            value = f"y{j}[{a}]" if linear is None else \
+                f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
+            lines.append(f"u{i}[{b}] = {value}")
     return lines
 
 
@@ -102,6 +115,178 @@ def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] |
     return "\n".join(lines) + "\n", env
 
 
+def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict] | None:
+    """(source of ``make(comps) -> step(t, X, h)``, the names it needs): one whole RK4 step
+    of h [s] from (t, X) of the MonolithicEngine ``engine`` with its bound Pass ``p``,
+    returning the new state vector (a list), every block's generated functions inlined
+    (:func:`cosim.inline.inline`) and the plan's transfers reduced to names.
+
+    Its four stages are those of :func:`blocks.rk4.rk4_step` over :func:`fused_stage`
+    (the groups holding an output of ``needed``, the others skipped; the outputs' values are
+    kept in locals, not written into the components' buffers, which the output pass after
+    the step fills): the same operations on the same values, so the same bits. A stage whose
+    outputs are not all finite raises ``Fallback``. None where a stage cannot be printed so:
+    an algebraic loop, a function that cannot be inlined, or an input read before the value
+    it copies is computed in the stage (the reference then reads the buffer).
+
+    ``buffered``: the first stage's outputs are read from the components' buffers, for a
+    step whose (t, X) is where the output pass before it left them (the run's step after
+    its output point: the same functions at the same time, states and inputs, so the same
+    values), the C engine's first stage reused from the output refresh."""
+    from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
+
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    spans = {c.name: span for c, span in engine.state_spans}
+    n = sum(sl.stop - sl.start for sl in spans.values())
+    if any(isinstance(segment, list) for segment in p.segments):
+        return None  # an algebraic loop: iterated by the reference path
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    lines = ["def make(comps):"]
+    lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
+    lines.append("    def step(t, X, h):")
+    body = [f"[{', '.join(f'X{j}' for j in range(n))}] = X" if n else "pass"]
+    params, fixed = {}, {}  # per component: the names of its parameters, of its inputs' values
+    connected = {(c.name, b) for c in comps for _, s, d, _ in engine.incoming(c.name)
+                 for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
+    for i, c in enumerate(comps):
+        count = len(c.block.parameter_args)
+        params[c.name] = [f"_q{i}_{k}" for k in range(count)]
+        if count:
+            body.append(f"[{', '.join(params[c.name])}] = c{i}.block.parameter_args")
+        fixed[c.name] = [None if (c.name, b) in connected else f"_v{i}_{b}"
+                         for b in range(len(c.u))]
+        if any(fixed[c.name]):  # inputs nothing drives: constant over the run
+            body.append(f"[{', '.join(v or '_' for v in fixed[c.name])}] = c{i}.u")
+    body.append(f"h2 = {HALF}")
+    taken = {"t", "X", "h", "h2", "h6"}
+    port_of = {c.name: {i: name for name, sl in c.output_slices.items()
+                        for i in range(sl.start, sl.stop)} for c in comps}
+    counter = [0]
+
+    def fresh(what):
+        counter[0] += 1
+        return f"_{what}{counter[0]}"
+
+    slopes: dict = {}  # (stage, state element) -> its value's name or literal
+    for k, (time, state) in enumerate(STAGES, start=1):
+        tz = {"t": "t", "t + h2": "_th2", "t + h": "_th"}[time]
+        if tz != "t" and f"{tz} = {time}" not in body:
+            body.append(f"{tz} = {time}")
+        if state == "x":
+            z = [f"X{j}" for j in range(n)]
+        else:
+            z = [f"_z{k}_{j}" for j in range(n)]
+            body += [f"_z{k}_{j} = " + element(state, {"x": f"X{j}", **{
+                f"k{m}": slopes[(m, j)] for m in range(1, 4) if (m, j) in slopes}})
+                for j in range(n)]
+        y: dict = {}  # (component, output index) -> its value's name in this stage
+        u = {c.name: list(fixed[c.name]) for c in comps}
+
+        def pull(comp):
+            for src, s, d, linear in engine.incoming(comp.name):
+                for a, b in transfer_pairs(s, d):
+                    value = y.get((src.name, a))
+                    if value is not None and linear is not None:
+                        name = fresh("u")
+                        body.append(f"{name} = {linear[0]!r} * {value} + {linear[1]!r}")
+                        value = name
+                    u[comp.name][b] = value
+
+        def xs(comp):
+            sl = spans.get(comp.name)
+            return [] if sl is None else z[sl.start:sl.stop]
+
+        checked = []
+        for segment in p.segments:
+            comp, outputs = segment.component, segment.outputs
+            pull(comp)  # also for a group skipped: the derivatives may read what it pulls
+            if needed is not None and not any((comp.name, o) in needed
+                                              for o in (outputs or comp.outputs)):
+                continue
+            fn, idx, _ = comp.output_group(outputs)
+            if buffered and k == 1:  # computed (and checked) by the output pass before
+                i = number[comp.name]
+                for a in idx:
+                    y[(comp.name, a)] = name = fresh("y")
+                    body.append(f"{name} = c{i}.y[{a}]")
+                continue
+            done = inline(fn, fresh("g") + "_", [tz, xs(comp), u[comp.name],
+                                                 params[comp.name]], taken)
+            if done is None:
+                return None
+            body += done.lines
+            for a, value in zip(idx, done.results):
+                y[(comp.name, a)] = value
+                if value.isidentifier() and (needed is None or
+                                             (comp.name, port_of[comp.name][a]) in needed):
+                    checked.append(value)
+        if checked:
+            body.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+        for comp in p.stale:
+            pull(comp)
+        for comp in engine.blocks:
+            sl = spans[comp.name]
+            done = inline(comp.derivative_function, fresh("f") + "_",
+                          [tz, xs(comp), u[comp.name], params[comp.name]], taken)
+            if done is None:
+                return None
+            body += done.lines
+            for j, value in zip(range(sl.start, sl.stop), done.results):
+                slopes[(k, j)] = value
+    body.append(f"h6 = {SIXTH}")
+    update = [element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)] for m in range(1, 5)}})
+              for j in range(n)]
+    body.append(f"return [{', '.join(update)}]")
+    # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
+    # functions of time alone at t + h/2) computed once
+    lines += ["        " + line for statement in reuse_names(simplify(body, keep=set()), set())
+              for line in statement.splitlines()]
+    lines.append("    return step")
+    return "\n".join(lines) + "\n", env
+
+
+#: plan -> {what and the pass's key: (compiled source, source, names) or None}: a generated
+#: step depends on the plan's structure only (parameters are read when it runs), so the
+#: systems sharing a plan (cosim.plan's cache: a repeated simulate, a sweep) share it
+SSA = True
+_MADE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _compiled(engine, key, make: Callable, what: str):
+    """(code, source, names) of ``make()``'s (source, names) for ``engine``'s plan and
+    ``key``, compiled once per plan; None if ``make()`` is."""
+    known = _MADE.setdefault(engine.plan, {})
+    if key not in known:
+        found = make()
+        known[key] = None if found is None else (
+            compile(found[0], f"<{what} of {engine.system.name}>", "exec"), *found)
+    return known[key]
+
+
+def fused_rk4(engine, p, needed=None, key=None, buffered=False):
+    """``step(t, X, h) -> X`` (one RK4 step, a list) of the run's Pass ``p``
+    (:func:`fused_rk4_source`); it raises where the reference path must run the step again
+    (an exception, ``Fallback``). None if the step cannot be printed. ``key``: what
+    identifies ``p`` among the plan's passes (its read set; None: not shared); ``buffered``:
+    its first stage's outputs read from the buffers (:func:`fused_rk4_source`)."""
+    if key is None:
+        found = fused_rk4_source(engine, p, needed, buffered)
+        found = None if found is None else (compile(found[0], "<RK4 step>", "exec"), *found)
+    else:
+        found = _compiled(engine, ("rk4", key, needed, buffered),
+                          lambda: fused_rk4_source(engine, p, needed, buffered),
+                          "fused RK4 step")
+    if found is None:
+        return None
+    code, source, env = found
+    namespace = dict(env)
+    exec(code, namespace)
+    step = namespace["make"](list(engine.components.values()))
+    step.source = source
+    return step
+
+
 def _made(engine, found: tuple, what: str):
     """(the function ``found``'s source makes, bound to the engine's components, source)."""
     source, env = found
@@ -130,15 +315,89 @@ def fused_stage(engine, p, needed=None):
     return stage
 
 
-def fused_outputs(engine, p):
+def outputs_source(engine, p) -> tuple[str, dict] | None:
+    """(source of ``make(comps) -> outputs(t)``, the names it needs): every output of the
+    Pass ``p`` of the MonolithicEngine ``engine`` at the blocks' current states, written into
+    their ``y`` (and the inputs pulled into their ``u``) as the reference's output pass
+    writes them, every block's functions inlined, the values computed in the pass read from
+    locals, repeated expressions computed once; ``Fallback`` if a value is not finite. None
+    where it cannot be printed so (an algebraic loop, a function that cannot be inlined)."""
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    if any(isinstance(segment, list) for segment in p.segments):
+        return None
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    lines = ["def make(comps):"]
+    lines += [f"    c{i} = comps[{i}]; u{i} = c{i}.u; y{i} = c{i}.y" for i in range(len(comps))]
+    lines.append("    def outputs(t):")
+    body, values, states, checked, taken = [], {}, {}, [], {"t"}
+    counter = iter(range(1 << 30))
+    for i, c in enumerate(comps):
+        if c.block.parameter_args:
+            body.append(f"[{', '.join(f'_q{i}_{k}' for k in range(len(c.block.parameter_args)))}]"
+                        f" = c{i}.block.parameter_args")
+    for segment in p.segments:
+        comp = segment.component
+        i = number[comp.name]
+        us = []
+        for b in range(len(comp.u)):
+            us.append(f"_v{i}_{b}")
+        body.append(f"[{', '.join(us)}] = u{i}" if us else "pass")
+        for src, s, d, linear in engine.incoming(comp.name):
+            j = number[src.name]
+            for a, b in transfer_pairs(s, d):
+                value = values.get((j, a), f"y{j}[{a}]")
+                if linear is not None:
+                    value = f"{linear[0]!r} * {value} + {linear[1]!r}"
+                name = f"_u{next(counter)}"
+                body += [f"{name} = {value}", f"u{i}[{b}] = {name}"]
+                us[b] = name
+        if comp.name not in states:
+            states[comp.name] = [f"_x{i}_{e}" for e in range(comp.block.n_states)]
+            if states[comp.name]:
+                body.append(f"[{', '.join(states[comp.name])}] = c{i}.x")
+        fn, idx, _ = comp.output_group(segment.outputs)
+        done = inline(fn, f"_g{next(counter)}_", ["t", states[comp.name], us,
+                                                  [f"_q{i}_{k}" for k in
+                                                   range(len(comp.block.parameter_args))]],
+                      taken)
+        if done is None:
+            return None
+        body += done.lines
+        for a, value in zip(idx, done.results):
+            body.append(f"y{i}[{a}] = {value}")
+            values[(i, a)] = value
+            if value.isidentifier() and value not in checked:
+                checked.append(value)
+    if checked:
+        body.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+    lines += ["        " + line for statement in reuse_names(simplify(body), set())
+              for line in statement.splitlines()]
+    lines.append("    return outputs")
+    return "\n".join(lines) + "\n", env
+
+
+def fused_outputs(engine, p, key=None):
     """``outputs(t)``: every output of the Pass ``p`` at the blocks' current states, written
     into their ``y`` as :meth:`cosim.engines.PythonEngine.evaluate_outputs` does (the same
-    functions in the same order), falling back to it for a time that raises; None if the
-    pass cannot be fused."""
-    found = fused_stage_source(engine, p, rates=False)
-    if found is None:
-        return None
-    fast, source = _made(engine, found, "outputs")
+    functions in the same order: :func:`outputs_source`, else the calls of
+    :func:`fused_stage_source`), falling back to it for a time that raises; None if the pass
+    cannot be fused. ``key``: what identifies ``p`` among the plan's passes (None: not
+    shared)."""
+    found = None
+    if key is not None:
+        found = _compiled(engine, ("outputs", key), lambda: outputs_source(engine, p),
+                          "fused outputs")
+    if found is not None:
+        code, source, env = found
+        namespace = dict(env)
+        exec(code, namespace)
+        fast = namespace["make"](list(engine.components.values()))
+    else:
+        found = fused_stage_source(engine, p, rates=False)
+        if found is None:
+            return None
+        fast, source = _made(engine, found, "outputs")
     reference = engine.reference_outputs
 
     def outputs(t):
@@ -183,28 +442,91 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
 
     lines = ["def make(comps, groups, ops):",
              "    pull, step, refresh, evaluate, iterate = ops"]
-    head = []  # bound at every call: the components' buffers and parameters
+    head = []  # bound once per run (bind): the components' buffers, which stay the same lists
     for i, c in enumerate(comps):
         lines.append(f"    c{i} = comps[{i}]")
         head.append(f"u{i} = c{i}.u; y{i} = c{i}.y")
-        if c.name in native:
-            head.append(f"q{i} = c{i}.block.parameter_args")
     body = []
     unchanged, refreshed = _unchanged_groups(engine, p, native)
+    env.update((k, v) for k, v in MATH.items() if k not in env)
+    taken = {"t", "h", "t_end", "x", "z", "v", "dt", "k", "pull", "step", "refresh",
+             "evaluate", "iterate"}
+    fresh = iter(range(1 << 30))
+    free = {c.name: _free_inputs(engine, c) for c in comps if c.name in native}
 
-    def evaluation(i, comp, g, n, time, x, indent):
-        """Lines computing group g of comp into y{i}, checked finite."""
-        fn, idx, contiguous = comp.output_group(g.outputs)
-        env[f"g{n}"] = fn
-        out = [f"v = g{n}({time}, {x}, u{i}, q{i})"]
-        if contiguous is not None:
-            out.append(f"y{i}[{contiguous.start}:{contiguous.stop}] = v")
-        else:
-            out.append(f"for k, w in zip({list(idx)!r}, v): y{i}[k] = w")
-        out.append("if not isfinite(sum(v)): raise Fallback")
-        return [indent + line for line in out]
+    def pulled(comp) -> tuple[list, list]:
+        """(lines of comp's pull, the names of its input values): the values read from the
+        sources' buffers into locals, then written into comp's buffer as the reference's
+        pull writes them."""
+        i, out = number[comp.name], []
+        names = [f"_w{b}" if b in free[comp.name] else None for b in range(len(comp.u))]
+        for src, s, d, linear in engine.incoming(comp.name):
+            j = number[src.name]
+            for a, b in transfer_pairs(s, d):
+                value = f"y{j}[{a}]" if linear is None else \
+                    f"{linear[0]!r} * y{j}[{a}] + {linear[1]!r}"
+                out += [f"_u{b} = {value}", f"u{i}[{b}] = _u{b}"]
+                names[b] = f"_u{b}"
+        if free[comp.name]:  # inputs nothing drives (fixed, or their start): read as they are
+            out.insert(0, f"[{', '.join(v if v and v.startswith('_w') else '_' for v in names)}]"
+                          f" = u{i}")
+        return out, names
 
-    n = 0
+    # bound once per run (``bind``): the parameters, and what the parts compute of them alone
+    bound, constant = [], set()
+    for i, c in enumerate(comps):
+        if c.name in native and c.block.parameter_args:
+            names = [f"_p{i}_{k}" for k in range(len(c.block.parameter_args))]
+            bound.append(f"[{', '.join(names)}] = c{i}.block.parameter_args")
+            constant.update(names)
+    hoisted = iter(range(1 << 30))
+
+    def params(i, comp) -> tuple[list, list]:
+        return [], [f"_p{i}_{k}" for k in range(len(comp.block.parameter_args))]
+
+    def once(lines: list) -> list:
+        """``lines`` (one part: straight-line, each local assigned once) with what repeats
+        computed once (the tracker's step and outputs share the sine and cosine of the
+        heading), what they compute of the parameters alone moved to bind, the rest renamed
+        to reuse dead names."""
+        kept, moved = hoist(simplify(lines), constant, lambda: f"_k{next(hoisted)}")
+        bound.extend(moved)
+        return [line for statement in reuse_names(kept, set()) for line in statement.splitlines()]
+
+    slot = [0]  # the functions of one part: their locals' prefixes. The parts use the same
+    # names: a value of the part before is released when its name is assigned again, which
+    # keeps fewer floats alive (faster: Python reuses their memory)
+
+    def call(fn, what, args) -> tuple[list, list]:
+        """(lines, result names) of ``fn`` with ``args``: inlined, else called."""
+        slot[0] += 1
+        done = inline(fn, f"_{what}{slot[0]}_", args, taken, ssa=SSA)
+        if done is not None:
+            return done.lines, done.results
+        name = f"{what}{next(fresh)}"
+        env[name] = fn
+        printed = [a if isinstance(a, str) else f"[{', '.join(a)}]" for a in args]
+        return [f"_r{name} = {name}({', '.join(printed)})"], f"_r{name}"
+
+    def outputs_of(fn, i, g, time, xs, us, qs, known=()) -> list:
+        """Lines computing group g of component i into y{i}, checked finite (but for the
+        values ``known`` to be)."""
+        lines, results = call(fn, "g", [time, xs, us, qs])
+        idx = list(g.indices)
+        if isinstance(results, str):  # called: its list, as the reference writes it
+            contiguous = as_slice(idx)
+            if contiguous is not None:
+                lines.append(f"y{i}[{contiguous.start}:{contiguous.stop}] = {results}")
+            else:
+                lines.append(f"for k, w in zip({idx!r}, {results}): y{i}[k] = w")
+            return lines + [f"if not isfinite(sum({results})): raise Fallback"]
+        lines += [f"y{i}[{a}] = {r}" for a, r in zip(idx, results)]
+        checked = list(dict.fromkeys(r for r in results if r.isidentifier() and
+                                     r not in known))  # each value once
+        if checked:
+            lines.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
+        return lines
+
     for comp, refresh in p.steps:
         i = number[comp.name]
         body.append(f"# step of {comp.name}")
@@ -218,20 +540,32 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             continue
         if stateful:
             body.append(f"x = c{i}.x")
-        body.append("try:")
-        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        slot[0] = 0
+        part, us = pulled(comp)
+        qlines, qs = params(i, comp)
+        part += qlines
+        xs = [f"_x{e}" for e in range(comp.block.n_states)]
         if stateful:
-            env[f"s{i}"] = comp.step_function
+            part.append(f"[{', '.join(xs)}] = x")
             k = comp.substeps
-            if k == 1:  # the reference's t + 0 * dt with dt = h / 1
-                body.append(f"    z = s{i}(t + 0.0, x, u{i}, q{i}, h)")
-            else:
-                body += [f"    dt = h / {k}", "    z = x",
-                         f"    for k in range({k}): z = s{i}(t + k * dt, z, u{i}, q{i}, dt)"]
-            body += ["    if not isfinite(sum(z)): raise Fallback", f"    c{i}.x = z"]
+            part.append(f"dt = h / {k}")  # the reference's substeps: t + k * dt, dt = h / k
+            for sub in range(k):
+                part.append(f"_t{sub} = t + {sub} * dt")
+                lines_, results = call(comp.step_function, "s", [f"_t{sub}", xs, us, qs,
+                                                                 "dt"])
+                if isinstance(results, str):  # called: its list unpacked
+                    lines_.append(f"[{', '.join(f'_z{sub}_{e}' for e in range(len(xs)))}]"
+                                  f" = {results}")
+                    results = [f"_z{sub}_{e}" for e in range(len(xs))]
+                part += lines_
+                xs = results
+            part.append(f"if not isfinite({' + '.join(xs)}): raise Fallback")
+            part.append(f"c{i}.x = [{', '.join(xs)}]")
         for g in refresh:
-            body += evaluation(i, comp, g, n, "t_end", "z" if stateful else f"c{i}.x", "    ")
-            n += 1
+            fn = comp.output_group(g.outputs)[0]
+            part += outputs_of(fn, i, g, "t_end", xs, us, qs, set(xs) if stateful else ())
+        body.append("try:")
+        body += ["    " + line for line in once(part)]
         if comp.name in refreshed:
             body.append(f"    m{i} = u{i}[:]  # the inputs its refreshed outputs were computed at")
         body.append("except Exception:  # the reference operations run it again and report it")
@@ -253,24 +587,44 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
             continue
         if id(segment) in unchanged:
             continue
+        slot[0] = 0
+        part, us = pulled(comp)
+        qlines, qs = params(i, comp)
+        xs = [f"_x{e}" for e in range(comp.block.n_states)]
+        evaluation = qlines + ([f"[{', '.join(xs)}] = c{i}.x"] if xs else []) + \
+            outputs_of(comp.output_group(segment.outputs)[0], i, segment, "t_end", xs, us, qs)
         body.append("try:")
-        body += ["    " + line for line in pull_lines(engine, comp, number)]
+        body += ["    " + line for line in part]
         if comp.name in refreshed and any(g is segment for _, r in p.steps for g in r):
             body.append(f"    if m{i} is None or u{i} != m{i}:")
-            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "        ")
+            body += ["        " + line for line in once(evaluation)]
         else:
-            body += evaluation(i, comp, segment, n, "t_end", f"c{i}.x", "    ")
-        n += 1
+            body += ["    " + line for line in once(evaluation)]
         body.append("except Exception:  # the reference evaluates it again and reports it")
         body.append(f"    c{i}.forget()")
         body.append(f"    evaluate(t_end, {ref(segment)})")
 
     lines += [f"    G{k} = groups[{k}]" for k in range(len(groups))]
+    cells = sorted(constant) + [n for i in range(len(comps)) for n in (f"u{i}", f"y{i}")]
+    for k in range(0, len(cells), 8):
+        lines.append(f"    {' = '.join(cells[k:k + 8])} = None")
+    lines.append("    def bind():")
+    for k in range(0, len(cells), 8):
+        lines.append(f"        nonlocal {', '.join(cells[k:k + 8])}")
+    lines += ["        " + line for line in head + bound] + ["        return macro"]
     lines.append("    def macro(t, h, t_end):")
-    lines += ["        " + line for line in head + body]
+    lines += ["        " + line for line in body]
+    lines.append("    macro.bind = bind")
     lines.append("    return macro")
-    env["groups"] = groups
+    env["groups"] = [_where(p, g) for g in groups]  # resolved in each engine's own pass
     return "\n".join(lines) + "\n", env
+
+
+def _free_inputs(engine, comp) -> set:
+    """The input elements of ``comp`` no transfer writes."""
+    driven = {b for _, _, d, _ in engine.incoming(comp.name)
+              for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
+    return set(range(len(comp.u))) - driven
 
 
 def _unchanged_groups(engine, p, native) -> tuple[set, set]:
@@ -313,22 +667,55 @@ def _unchanged_groups(engine, p, native) -> tuple[set, set]:
     return unchanged, dynamic
 
 
-def fused_macro_step(engine, p, ops):
+def fused_macro_step(engine, p, ops, key=None):
     """``macro(t, h, t_end)``: the Gauss-Seidel macro step and the output pass of the bound
     Pass ``p`` (:func:`macro_step_source`); ``ops``: the engine's reference operations
     ``(pull(comp), step(comp, t, h), refresh(t, group), evaluate(t, group), iterate(t,
     groups))`` (a refresh evaluates a group, an evaluation pulls its inputs first). None if
-    no component is native."""
-    found = macro_step_source(engine, p)
+    no component is native. ``key``: what identifies ``p`` among the plan's passes (its read
+    set; None: not shared), for the source made once per plan."""
+    if key is None:
+        found = macro_step_source(engine, p)
+        found = None if found is None else (compile(found[0], "<macro step>", "exec"), *found)
+    else:
+        found = _compiled(engine, ("macro", key), lambda: macro_step_source(engine, p),
+                          "macro step")
     if found is None:
         return None
-    source, env = found
-    groups = env.pop("groups")
-    exec(compile(source, f"<macro step of {engine.system.name}>", "exec"), env)
-    macro = env["make"](list(engine.components.values()), groups, ops)
+    code, source, env = found
+    namespace = dict(env)
+    groups = [_group_at(p, where) for where in namespace.pop("groups")]
+    exec(code, namespace)
+    macro = namespace["make"](list(engine.components.values()), groups, ops)
     macro.source = source
     return macro
 
 
-__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_macro_step",
-           "macro_step_source", "pull_lines", "Fallback"]
+def _where(p, g) -> tuple:
+    """The place of the OutputGroup ``g`` in the Pass ``p``: ('step', i, k) for the k-th
+    refresh of step i, ('segment', i, k) for member k of segment i (-1: the segment)."""
+    for i, (_, refresh) in enumerate(p.steps):
+        for k, r in enumerate(refresh):
+            if r is g:
+                return ("step", i, k)
+    for i, segment in enumerate(p.segments):
+        if segment is g:
+            return ("segment", i, -1)
+        if isinstance(segment, list):
+            for k, member in enumerate(segment):
+                if member is g:
+                    return ("segment", i, k)
+    raise ValueError(f"{g} is not a group of the pass")
+
+
+def _group_at(p, where: tuple):
+    """The OutputGroup of the Pass ``p`` at ``where`` (:func:`_where`)."""
+    kind, i, k = where
+    if kind == "step":
+        return p.steps[i][1][k]
+    return p.segments[i] if k < 0 else p.segments[i][k]
+
+
+__all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_rk4",
+           "fused_rk4_source", "outputs_source", "fused_macro_step",
+           "macro_step_source", "pull_lines", "transfer_pairs", "Fallback"]

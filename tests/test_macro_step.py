@@ -86,7 +86,7 @@ def test_scaled_connections_substeps_and_a_second_run_bit_identical():
     assert_identical(fast, reference)
     macro = engine.macro_step(engine.everything)
     assert "0.7 * " in macro.source and "+ 0.01" in macro.source  # the transfer inlined
-    assert "range(3)" in macro.source  # the PI's three substeps
+    assert "h / 3" in macro.source and "t + 2 * " in macro.source  # the PI's 3 substeps
     s["msd"].set_parameters(k=9.0)  # a second run of the same engine, new parameters
     assert_identical(engine.run(0.0, 4.0, 0.01, 0.01, record),
                      CosimEngine(s, fused=False).run(0.0, 4.0, 0.01, 0.01, record))
@@ -203,7 +203,7 @@ def test_native_blocks_and_an_fmu_bit_identical(test_fmus):
     assert_identical(fast, reference)
     source = fast_engine.macro_step(fast_engine.everything).source
     assert "\n        pull(c1); step(c1, t, h)\n" in source  # the FMU: reference operations
-    assert "\n            u0[1] = 0.9 * y1[0]" in source  # the PI inline, in a try
+    assert "\n            _u1 = 0.9 * y1[0] + 0.0\n            u0[1] = _u1" in source
 
 
 def test_recorded_slices_and_probes_land_in_their_columns():
@@ -314,3 +314,29 @@ def test_a_second_run_of_the_same_system_repeats_the_first_bit_for_bit():
         first = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
         second = engine.run(0.0, 0.5, 0.1, record=["a.y", "i.y"])
         assert_identical(first, second)
+
+
+def test_a_parameter_expression_that_raises_runs_the_reference_path():
+    """What the macro step computes of the parameters alone is computed once per run; a
+    division by zero there leaves the run to the reference path, which reports it."""
+    class Ratio(Block):
+        def declare(self, eq):
+            a = eq.parameter("a", 2.0)
+            b = eq.parameter("b", 1.0)
+            x = eq.state("x", 1, "1", start=1.0)
+            eq.der(x, -x / (a - b) - x ** 2 / (a - b))
+            eq.output("y", x / (a - b), "1")
+
+    s = System("ratio")
+    s.add(Ratio("r"))
+    s.add(Integrator("i"))
+    s.connect("r.y", "i.u")
+    engine = CosimEngine(s)
+    fast, reference = both(s, 0.0, 0.5, 0.01, record=["r.y", "i.y"])
+    assert_identical(fast, reference)
+    assert "_k" in engine.macro_step(engine.everything).source  # 1 / (a - b) moved out
+    s["r"].set_parameters(a=1.0)
+    with pytest.raises(ZeroDivisionError):
+        engine.macro_step(engine.everything).bind()
+    errors = failures(s, NonFiniteError, 0.0, 0.5, 0.01)
+    assert_same_failure(errors)
