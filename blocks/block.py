@@ -31,15 +31,21 @@ from functools import cached_property
 from typing import Callable, Iterable, Optional, Sequence, Union
 
 import numpy as np
-import sympy as sp
 
 from .cache import CacheError, CacheWarning
 from .ports import (INPUT, OUTPUT, REAL, Constraint, Parameter, ParameterError, Port, PortError,
                     State, element_names)
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 log = logging.getLogger(__name__)
 
-TIME = sp.Symbol("time", real=True)
+
+def time_symbol():
+    """The symbol of time [s] in every block's equations (one SymPy object: same name and
+    assumptions)."""
+    return sp.Symbol("time", real=True)
 
 
 def start_parameter_name(element: str) -> str:
@@ -61,7 +67,7 @@ class Equations:
     outputs: list[Port] = field(default_factory=list)
     output_exprs: list[sp.Expr] = field(default_factory=list)
     constraints: list[Constraint] = field(default_factory=list)
-    time: sp.Symbol = TIME
+    time: sp.Symbol = field(default_factory=time_symbol)
     #: the block's next time event strictly after ``time`` [s] (+oo: none), a function of
     #: time and parameters (:meth:`EquationBuilder.next_event`); None: the block has none
     next_event: Optional[sp.Expr] = None
@@ -72,13 +78,13 @@ class Equations:
         return [self.derivatives[s] for s in self.state_symbols]
 
 
-Signal = Union[sp.Symbol, list]
+Signal = Union["sp.Symbol", list]  # names, not objects: SymPy is imported on first use
 """What the builder returns for a port or state: a symbol (shape 1) or a list of symbols."""
 
-Expression = Union[sp.Expr, float, int]
+Expression = Union["sp.Expr", float, int]
 """A scalar equation: a SymPy expression of time, states, inputs and parameters (or a number)."""
 
-Expressions = Union[Expression, Sequence[Expression], sp.MatrixBase]
+Expressions = Union[Expression, Sequence[Expression], "sp.MatrixBase"]
 """One expression per element: a scalar for shape 1, a sequence or column for a vector."""
 
 _KINDS = {"parameter": "a parameter", "input": "an input", "state": "a state",
@@ -101,7 +107,7 @@ class EquationBuilder:
         self._names: dict[str, str] = {}  # name -> kind
         self._start_of: dict[str, str] = {}  # start parameter -> its state
         #: the independent variable t [s]
-        self.time: sp.Symbol = TIME
+        self.time: sp.Symbol = time_symbol()
 
     def _claim(self, name: str, kind: str) -> None:
         if not isinstance(name, str) or not name.isidentifier():
@@ -508,9 +514,9 @@ def _compile(block: "Block") -> CompiledEquations:
 
 
 #: the symbolic fields of Equations, cached apart from the rest: a System is built from the
-#: ports, parameters and dependencies alone, and unpickling SymPy expressions is slow
+#: ports, parameters and dependencies alone, and unpickling SymPy objects imports SymPy (0.3 s)
 _SYMBOLIC = ("parameter_symbols", "input_symbols", "state_symbols", "derivatives",
-             "output_exprs")
+             "output_exprs", "time", "next_event")
 
 
 class _CachedEquations(Equations):

@@ -1,10 +1,11 @@
 """BrushArmLoad: the rotating brush arm and the loads it puts on the wheels (eqs 20-25, 30)."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .symbolic import select
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class BrushArmLoad(Block):

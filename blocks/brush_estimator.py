@@ -3,12 +3,13 @@ feedforward for the computed-torque tracker that switches with the brush contact
 (docs/tracker-adaptive.md)."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .brush import BrushArmLoad
 from .platform_model import declare_platform_parameters, generalized_resistance, wheel_forces
 from .symbolic import saturate, select
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 #: the brush's parameters the estimator takes over as its own beliefs (same names and units);
 #: F_s is the unknown it estimates, W is the platform's (declared with the platform's)

@@ -2,9 +2,10 @@
 trackers that estimate it (docs/tracker-adaptive.md)."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class BrushForceVariation(Block):

@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import logging
 import os
 import platform
+import re
 import sys
 import sysconfig
 import tempfile
@@ -35,7 +37,7 @@ from typing import Optional
 log = logging.getLogger(__name__)
 
 #: the layout of the cached entries: bump it when what is stored changes meaning
-FORMAT = 2
+FORMAT = 3
 
 
 class CacheWarning(UserWarning):
@@ -141,9 +143,24 @@ def source_digest(obj) -> Optional[str]:
 @lru_cache(maxsize=1)
 def versions() -> str:
     """What else cached text and pickles depend on: Python, SymPy, the platform, FORMAT."""
-    import sympy
-    return (f"format {FORMAT}; python {sys.version_info[:2]}; sympy {sympy.__version__}; "
+    return (f"format {FORMAT}; python {sys.version_info[:2]}; sympy {sympy_version()}; "
             f"{platform.machine()}")
+
+
+def sympy_version() -> str:
+    """SymPy's version without importing it (0.3 s, which a warm process never needs):
+    ``__version__`` of its ``release.py``, else the installed distribution's metadata."""
+    spec = importlib.util.find_spec("sympy")
+    if spec is not None and spec.origin:
+        try:
+            text = (Path(spec.origin).parent / "release.py").read_text()
+            found = re.search(r"""^__version__\s*=\s*["']([^"']+)["']""", text, re.M)
+            if found:
+                return found.group(1)
+        except OSError:
+            pass
+    from importlib.metadata import version
+    return version("sympy")
 
 
 def block_fingerprint(cls: type, structure) -> Optional[str]:

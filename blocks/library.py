@@ -23,12 +23,14 @@ from __future__ import annotations
 from typing import Optional, Sequence, Union
 
 import numpy as np
-import sympy as sp
 
 from .block import Block
 from .ports import ParameterError, PortError
 from .symbolic import saturate, select
 from .units import UnitError, parse_unit
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 def _checked_unit(owner: str, what: str, unit: str) -> str:

@@ -1,10 +1,11 @@
 """MotorSaturation: the motors' torque limit, gear ratio and optional first-order lag."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .symbolic import saturate, select
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class MotorSaturation(Block):

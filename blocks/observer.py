@@ -2,12 +2,13 @@
 for the computed-torque tracker (docs/tracker-observer.md)."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .platform_model import (declare_platform_parameters, generalized_resistance, reduced_terms,
                              wheel_forces)
 from .symbolic import saturate
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class LoadObserver(Block):

@@ -1,12 +1,13 @@
 """SkidSteerPlatform: the plant, paper eqs 1-12 with the brush load terms of eqs 26-29."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .platform_model import (declare_platform_parameters, feasibility_monitors,
                              generalized_resistance, kinematic_matrix, reduced_terms,
                              tracked_point, wheel_forces)
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class SkidSteerPlatform(Block):

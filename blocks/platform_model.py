@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import sympy as sp
-
 from .symbolic import positive_part, select, smooth_sign
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 #: Table 1 of the paper, plus the values it leaves out (docs/model.md says why).
 PAPER_PLATFORM = dict(m=7.823, I=0.19, a=0.15, b=0.15, W=0.23, r=0.05, d=0.05,

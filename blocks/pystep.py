@@ -13,19 +13,27 @@ in another term order than lambdify's, so results agree with ``rk4_step`` to rou
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
-import sympy as sp
-from sympy.printing.pycode import PythonCodePrinter
-
+from .lazy import lazy
 from .rk4 import HALF, SIXTH, STAGES, UPDATE, element
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 # the printer settings sympy.lambdify uses for modules="math"
 _PRINTER = dict(fully_qualified_modules=False, inline=True, allow_unknown_functions=True,
                 user_functions={})
 
 
-class _Printer(PythonCodePrinter):
-    """Prints the block's symbols under the step's variable names."""
+class _Printer:
+    """Prints the block's symbols under the step's variable names (SymPy's
+    ``PythonCodePrinter`` mixed in when the first is made: importing this module imports no
+    SymPy)."""
+
+    def __new__(cls, *args, **kwargs):
+        if cls is _Printer:
+            cls = _sympy_printer()
+        return super().__new__(cls)
 
     def __init__(self, names: dict):
         super().__init__(_PRINTER)
@@ -33,6 +41,12 @@ class _Printer(PythonCodePrinter):
 
     def _print_Symbol(self, expr):
         return self._names.get(expr) or super()._print_Symbol(expr)
+
+
+@lru_cache(maxsize=1)
+def _sympy_printer() -> type:
+    from sympy.printing.pycode import PythonCodePrinter
+    return type("_Printer", (_Printer, PythonCodePrinter), {"__module__": __name__})
 
 
 def rk4_source(eq, name: str = "rk4") -> str:

@@ -1,9 +1,10 @@
 """Reference trajectories: z_d(t) written once, its three derivatives derived symbolically."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class Reference(Block):

@@ -2,8 +2,9 @@
 selection with these, never with a Python ``if`` on a value, so that numeric code, Jacobians,
 feedthrough and generated C all see the same expression."""
 from __future__ import annotations
+from .lazy import lazy
 
-import sympy as sp
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 def smooth_sign(v, width):

@@ -2,12 +2,13 @@
 (paper eqs 13-19)."""
 from __future__ import annotations
 
-import sympy as sp
-
 from .block import Block
 from .platform_model import (declare_platform_parameters, generalized_resistance,
                              kinematic_matrix, reduced_terms, tracked_point, wheel_forces)
 from .symbolic import select
+from .lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 def hurwitz3(ka: float, kv: float, kp: float) -> bool:

@@ -31,8 +31,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Optional, Sequence, Union
 
-import sympy as sp
-
 from blocks.block import Block, start_parameter_name
 from blocks.units import BASE_UNITS, parse_unit
 from cosim.component import BlockComponent
@@ -41,9 +39,11 @@ from cosim.system import System, WiringError
 
 from . import nesting
 from .isolated import isolation_note
-from .stage import stage_source
 from .csource import (ComponentLayout, CPrinter, ExportError, block_key, c_array, c_float,
                       c_string, kept, transfer_lines)
+from blocks.lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 #: kinds of variable (the FMI causality) and the flat array each lives in
 PARAMETER, INPUT, OUTPUT, LOCAL, INDEPENDENT = "parameter", "input", "output", "local", "independent"
@@ -584,6 +584,7 @@ class FusedModel:
     def stage(self) -> tuple[str, int, int]:
         """(C of ``sk_constants``, ``sk_time_functions`` and ``sk_stage``, number of constants,
         number of time functions): :mod:`fmu.stage`."""
+        from .stage import stage_source  # here: fmu.stage needs SymPy at import, a warm run none
         return stage_source(self)
 
     def _value_tables(self, values: bool) -> str:

@@ -7,10 +7,12 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Iterable
 
-import sympy as sp
-from sympy.printing.c import C99CodePrinter
+from blocks.lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 
 class ExportError(ValueError):
@@ -82,10 +84,17 @@ PORTABLE_FUNCTIONS = {name: f"sk_{name}" for name in (
     "acos")}
 
 
-class CPrinter(C99CodePrinter):
+class CPrinter:
     """SymPy's C99 printer with the blocks' symbols mapped to C names (``names``: symbol ->
     text such as ``X[3]``), integers printed as doubles, Piecewise as nested ``?:``, and the
-    elementary functions and powers as the portable ``sk_*`` of fmu/runtime/sk_math.c."""
+    elementary functions and powers as the portable ``sk_*`` of fmu/runtime/sk_math.c.
+    SymPy's ``C99CodePrinter`` is mixed in when the first printer is made, so importing this
+    module imports no SymPy."""
+
+    def __new__(cls, *args, **kwargs):
+        if cls is CPrinter:
+            cls = _sympy_c_printer()
+        return super().__new__(cls)
 
     def __init__(self, names: dict):
         super().__init__({"user_functions": PORTABLE_FUNCTIONS})
@@ -117,6 +126,14 @@ class CPrinter(C99CodePrinter):
         for e, c in reversed(expr.args[:-1]):
             text = f"(({self._print(c)}) ? ({self._print(e)}) : ({text}))"
         return text
+
+
+@lru_cache(maxsize=1)
+def _sympy_c_printer() -> type:
+    """CPrinter with SymPy's C99 printer behind it (its methods call it through super())."""
+    from sympy.printing.c import C99CodePrinter
+    return type("CPrinter", (CPrinter, C99CodePrinter),
+                {"__module__": __name__, "__doc__": CPrinter.__doc__})
 
 
 def kept(table: dict, key, make, size: int = 64):

@@ -28,12 +28,14 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-import sympy as sp
 
 from . import build
 from .csource import ExportError, c_float, c_string
 from .fmi_calls import type_name
 from .importer import FMUComponent
+from blocks.lazy import lazy
+
+sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
 
 NEST_SOURCE = "sk_nest.c"
 #: FMI variable type -> the runtime's type code (FMI 2.0 Integer and FMI 3.0 Int32 share one)

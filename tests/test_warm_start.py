@@ -1,0 +1,78 @@
+"""A warm process (equations and compiled library in the disk cache, blocks.cache) imports no
+SymPy and no SciPy: building the System and running the CLI's main job need neither
+(blocks.lazy). Each check runs in a fresh subprocess after a warm-up run in the same cache."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from blocks.lazy import LazyModule, lazy
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("sympy", "scipy")
+
+#: prints the heavy modules a code snippet left imported, on its last line
+CHECK = """
+import sys
+{code}
+print("imported:", *(m for m in {heavy!r} if m in sys.modules))
+"""
+
+
+def run_python(code: str) -> str:
+    done = subprocess.run([sys.executable, "-c", CHECK.format(code=code, heavy=HEAVY)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode in (0, 3), done.stderr  # 3: a 0.2 s run has not reached its speed
+    last = done.stdout.strip().splitlines()[-1]
+    assert last.startswith("imported:"), done.stdout
+    return last[len("imported:"):].strip()
+
+
+@pytest.mark.needs_cc
+def test_a_warm_cli_run_imports_neither_sympy_nor_scipy(tmp_path):
+    args = ["run", "duct-cleaning", "--stop", "0.2", "--out", str(tmp_path / "out")]
+    warm_up = f"from cosim.cli import main; main({args!r})"  # returns the exit code
+    run_python(warm_up)  # fills the cache if it is cold (SymPy then, of course)
+    assert run_python(warm_up) == ""
+    assert (tmp_path / "out" / "figure8.png").stat().st_size > 0
+
+
+@pytest.mark.needs_cc
+def test_a_warm_system_build_and_compiled_engine_import_no_sympy():
+    build = ("from cosim.duct.scenarios import duct_cleaning\n"
+             "from cosim.engines import make_engine\n"
+             "make_engine(duct_cleaning('reproduction'), 'compiled')")
+    run_python(build)
+    assert run_python(build) == ""
+
+
+def test_a_python_engine_run_of_cached_blocks_imports_no_sympy():
+    run = ("from cosim.duct.scenarios import duct_cleaning\n"
+           "duct_cleaning('reproduction').simulate(0.0, 0.01, 1e-3, engine='cosim')")
+    run_python(run)
+    assert run_python(run) == ""
+
+
+def test_a_lazy_module_imports_on_first_attribute_access():
+    name = "colorsys"  # a small standard module no test imports
+    sys.modules.pop(name, None)
+    module = lazy(name)
+    assert isinstance(module, LazyModule) and name not in sys.modules
+    assert module.rgb_to_hsv(1.0, 0.0, 0.0) == (0.0, 1.0, 1.0)
+    assert name in sys.modules and module.rgb_to_hsv is sys.modules[name].rgb_to_hsv
+    with pytest.raises(AttributeError):
+        module.no_such_name
+
+
+def test_the_printers_are_sympys_printers_made_on_first_use():
+    import sympy as sp
+    from sympy.printing.c import C99CodePrinter
+
+    from fmu.csource import CPrinter
+    x = sp.Symbol("x")
+    printer = CPrinter({x: "X[0]"})
+    assert isinstance(printer, CPrinter) and isinstance(printer, C99CodePrinter)
+    assert printer.doprint(2 * sp.sin(x)) == "2.0*sk_sin(X[0])"
