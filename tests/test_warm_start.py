@@ -1,6 +1,7 @@
 """A warm process (equations and compiled library in the disk cache, blocks.cache) imports no
 SymPy and no SciPy: building the System and running the CLI's main job need neither
-(blocks.lazy). Each check runs in a fresh subprocess after a warm-up run in the same cache."""
+(blocks.lazy); the figure needs no pyplot (cosim.duct.report). Each check runs in a fresh
+subprocess after a warm-up run in the same cache."""
 from __future__ import annotations
 
 import subprocess
@@ -12,7 +13,7 @@ import pytest
 from blocks.lazy import LazyModule, lazy
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("sympy", "scipy")
+HEAVY = ("sympy", "scipy", "matplotlib.pyplot")
 
 #: prints the heavy modules a code snippet left imported, on its last line
 CHECK = """

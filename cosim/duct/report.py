@@ -9,11 +9,20 @@ import numpy as np
 CLAIM_MM = 4.0
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+def _figure(figsize):
+    """A matplotlib Figure on its own Agg canvas: no pyplot (its import and figure manager)
+    and no display needed; freed with its last reference."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+#: titles at the top of their axes as given, not moved above decorations found by measuring
+#: every tick label (which none of these axes has above it); legends where "best" put them,
+#: given, not searched over every plotted point
+_STYLE = {"axes.titley": 1.0}
 
 
 #: points per plotted line: a longer signal is drawn as its min/max envelope over as many
@@ -21,7 +30,7 @@ def _pyplot():
 PLOT_POINTS = 2000
 
 
-def _envelope(t: np.ndarray, y: np.ndarray, n: int = PLOT_POINTS):
+def envelope(t: np.ndarray, y: np.ndarray, n: int = PLOT_POINTS):
     """(t, y) thinned for drawing: per bucket of consecutive samples its minimum and its
     maximum, in time order, so the drawn line covers the same range at every pixel column
     (the peaks a reader looks for stay); signals of at most 2n samples are returned whole."""
@@ -53,59 +62,67 @@ def figure8(result: np.ndarray, path, tau_limit: float, transient: float = 10.0,
     error; side torques with the wheel-side limit [N.m]; lateral wheel forces [N]; the
     feasibility monitors (traction use per wheel, tip margin). ``summary`` (the main job's)
     names the run in the title and puts its status and reasons on the figure when not ok."""
-    plt = _pyplot()
-    summary = summary or {}
+    import matplotlib
+    with matplotlib.rc_context(_STYLE):
+        return _figure8(result, Path(path), tau_limit, transient, summary or {})
+
+
+def _figure8(result, path: Path, tau_limit, transient, summary) -> Path:
     t = result["time"]
-    fig, ax = plt.subplots(4, 2, figsize=(12, 13))
+    fig = _figure((12, 13))
+    ax = fig.subplots(4, 2)
     a = ax[0, 0]
     every = max(1, len(t) // (2 * PLOT_POINTS))  # smooth paths: every k-th point is exact
     a.plot(result["reference.zd[1]"][::every], result["reference.zd[2]"][::every], "k--", lw=1,
            label="reference $z_d$")
     a.plot(result["platform.z[1]"][::every], result["platform.z[2]"][::every], "C0", lw=1.2,
            label="tracked point $z$")
-    a.set_xlabel("X [m]"), a.set_ylabel("Y [m]"), a.set_title("(a) path"), a.legend()
+    a.set_xlabel("X [m]"), a.set_ylabel("Y [m]"), a.set_title("(a) path")
+    a.legend(loc="upper left")
     a.axis("equal")
     a = ax[0, 1]
-    a.plot(*_envelope(t, np.degrees(result["platform.heading"])), "C0")
+    a.plot(*envelope(t, np.degrees(result["platform.heading"])), "C0")
     a.set_ylabel("heading [deg]"), a.set_title("(b) heading")
     steady = t >= transient - 1e-9
     for k, (a, label) in enumerate([(ax[1, 0], "X"), (ax[1, 1], "Y")], start=1):
         e = 1e3 * result[f"tracker.error[{k}]"]
         a.axvspan(t[0], transient, color="0.9", label=f"start-up, not judged (< {transient:g} s)")
         a.axhspan(-CLAIM_MM, CLAIM_MM, color="C2", alpha=0.12, label="paper's claim: 4 mm")
-        a.plot(*_envelope(t, e), "C3", lw=0.8)
+        a.plot(*envelope(t, e), "C3", lw=0.8)
         peak = np.abs(e).max() if len(e) else CLAIM_MM
         a.set_ylim(-1.1 * max(peak, CLAIM_MM), 1.1 * max(peak, CLAIM_MM))
         a.set_ylabel(f"{label} error [mm]"), a.set_title(f"({'cd'[k - 1]}) {label} position error")
         if steady.any() and len(e):
             zoom = a.inset_axes([0.42, 0.56, 0.55, 0.36])
-            zoom.plot(*_envelope(t[steady], e[steady]), "C3", lw=0.6)
+            zoom.plot(*envelope(t[steady], e[steady]), "C3", lw=0.6)
             zoom.text(0.02, 0.95, f"after {transient:g} s: max {np.abs(e[steady]).max():.3g} mm",
                       transform=zoom.transAxes, fontsize=7, va="top")
             zoom.tick_params(labelsize=6)
             zoom.grid(True, alpha=0.3)
         a.legend(fontsize=7, loc="lower left")
     a = ax[2, 0]
-    a.plot(*_envelope(t, result["motor.tau[1]"]), "C0", lw=0.8, label=r"$\tau_R$")
-    a.plot(*_envelope(t, result["motor.tau[2]"]), "C1", lw=0.8, label=r"$\tau_L$")
+    a.plot(*envelope(t, result["motor.tau[1]"]), "C0", lw=0.8, label=r"$\tau_R$")
+    a.plot(*envelope(t, result["motor.tau[2]"]), "C1", lw=0.8, label=r"$\tau_L$")
     for sign in (1, -1):
         a.axhline(sign * tau_limit, color="k", ls=":", lw=1)
-    a.set_ylabel("wheel torque [N m]"), a.set_title("(e) side torques, dotted: limit"), a.legend()
+    a.set_ylabel("wheel torque [N m]"), a.set_title("(e) side torques, dotted: limit")
+    a.legend(loc="lower left")
     a = ax[2, 1]
     wheels = ("FL", "FR", "RR", "RL")
     for i, name in enumerate(wheels, start=1):
-        a.plot(*_envelope(t, result[f"platform.F_lateral[{i}]"]), lw=0.6, label=name)
-    a.set_ylabel("lateral force [N]"), a.set_title("(f) lateral wheel forces"), a.legend(ncol=4)
+        a.plot(*envelope(t, result[f"platform.F_lateral[{i}]"]), lw=0.6, label=name)
+    a.set_ylabel("lateral force [N]"), a.set_title("(f) lateral wheel forces")
+    a.legend(ncol=4, loc="upper right")
     a = ax[3, 0]
     for i, name in enumerate(wheels, start=1):
-        a.plot(*_envelope(t, result[f"platform.traction_use[{i}]"]), lw=0.6, label=name)
+        a.plot(*envelope(t, result[f"platform.traction_use[{i}]"]), lw=0.6, label=name)
     a.axhline(1.0, color="C3", ls="--", lw=1, label="friction limit (slip above)")
     a.set_yscale("log")
     a.set_ylabel("traction use [1]"), a.set_title("(g) contact force / friction, per wheel")
-    a.legend(ncol=3, fontsize=7)
+    a.legend(ncol=3, fontsize=7, loc="upper right")
     a = ax[3, 1]
     for i, name in enumerate(wheels, start=1):
-        a.plot(*_envelope(t, result[f"platform.N_required[{i}]"]), lw=0.6, label=f"N {name}")
+        a.plot(*envelope(t, result[f"platform.N_required[{i}]"]), lw=0.6, label=f"N {name}")
     a.axhline(0.0, color="C3", ls="--", lw=1, label="lift-off")
     a.set_ylabel("required normal load [N]")
     a.set_title(f"(h) normal loads; lowest tip margin {result['platform.tip_margin'].min():.2f}"
@@ -124,9 +141,7 @@ def figure8(result: np.ndarray, path, tau_limit: float, transient: float = 10.0,
     # fixed margins: tight_layout would lay every tick label out once more (a second draw)
     fig.subplots_adjust(left=0.07, right=0.985, bottom=0.04,
                         top=0.87 if status != "ok" else 0.94, hspace=0.42, wspace=0.2)
-    path = Path(path)
     fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})  # zlib's fastest level
-    plt.close(fig)
     return path
 
 
@@ -141,8 +156,8 @@ def load_sweep_figure(forces, errors_known, errors_unknown, status_known, status
     """Max tracking error after the transient [mm] against brush force [N], for the tracker
     that knows the load and the one that does not; runs whose status is not 'ok' ringed and
     labelled, failed runs (None) left out."""
-    plt = _pyplot()
-    fig, a = plt.subplots(figsize=(7.5, 4.8))
+    fig = _figure((7.5, 4.8))
+    a = fig.subplots()
     for errors, statuses, style, label in (
             (errors_known, status_known, "o-", "tracker knows the load (paper)"),
             (errors_unknown, status_unknown, "s-", "tracker ignores the load")):
@@ -162,5 +177,4 @@ def load_sweep_figure(forces, errors_known, errors_unknown, status_known, status
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
