@@ -66,8 +66,9 @@ def _add_run(subparsers):
                    help="stream the rows to FILE (.npy or .csv) a chunk at a time, so memory "
                         "stays bounded however long the run: a file run writes them there "
                         "instead of results.csv; the scenario streams its every-step record "
-                        "there and takes results.csv, the figure and the metrics from its "
-                        "output points")
+                        "there and reads it back once: the metrics of every step (as without "
+                        "--stream), results.csv's output points, the figure from their "
+                        "extremes")
     p.add_argument("--output-interval", type=positive_float, default=None,
                    help=f"output interval [s], a multiple of the step (default: "
                         f"{timing['output_interval']:g} for the scenario, the file's otherwise)")

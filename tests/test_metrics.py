@@ -147,3 +147,44 @@ def test_exact_preset_is_never_limited():
     assert 0 < s["peak_torque_Nm"] < wheel_torque_limit("exact")
     assert s["max_error_x_mm_after_1s"] < 20 and s["max_error_y_mm_after_1s"] < 20
     assert s["status"] == "ok"
+
+
+def _fed(result, rows: int, block=None, **kwargs) -> dict:
+    """summarize through StreamingSummary, ``result`` fed ``rows`` rows at a time."""
+    from cosim.duct.metrics import StreamingSummary
+    stream = StreamingSummary(**kwargs)
+    if block is not None:
+        stream.SUM_BLOCK = block
+        stream.lengths = {k: type(v)(block) for k, v in stream.lengths.items()}
+    for start in range(0, len(result), rows):
+        stream.add(result[start:start + rows])
+    return stream.summary()
+
+
+@pytest.mark.parametrize("preset, tau_limit", [("reproduction", None), ("paper", None),
+                                               ("paper", 0.5)])
+def test_streamed_metrics_equal_the_in_memory_metrics_bit_for_bit(preset, tau_limit):
+    # short real runs recorded at every step, transient 1.5 s: one ok, one stalled with the
+    # torque at its limit (the motor's flags, or the wheel-side limit)
+    result = duct_cleaning(preset).simulate(0.0, 3.0, 1e-3, record=RECORD, engine="cosim")
+    whole = summarize(result, 1.5, tau_limit=tau_limit)
+    assert (whole["time_at_limit_percent"] > 50) == (preset == "paper")
+    for rows in (1, 997, 1500, len(result)):  # chunks cut across the transient, or none
+        assert _fed(result, rows, transient=1.5, tau_limit=tau_limit) == whole
+    # sums over fixed blocks: the same bits however the rows are split, and the one-array
+    # sum of summarize to rounding
+    small = [_fed(result, rows, block=64, transient=1.5, tau_limit=tau_limit)
+             for rows in (7, 1000, len(result))]
+    assert small[0] == small[1] == small[2]
+    assert small[0]["path_progress_percent"] == pytest.approx(whole["path_progress_percent"],
+                                                              rel=1e-13)
+    assert {k: v for k, v in small[0].items() if k != "path_progress_percent"} == \
+        {k: v for k, v in whole.items() if k != "path_progress_percent"}
+
+
+def test_a_stream_that_never_passes_the_transient_is_an_error_naming_it():
+    result = trace(np.linspace(0.0, 2.0, 201))
+    with pytest.raises(ValueError, match="ends at 2 s, before the transient 5 s"):
+        _fed(result, 50, transient=5.0)
+    with pytest.raises(ValueError, match="empty"):
+        _fed(result[:0], 50, transient=5.0)

@@ -1,11 +1,12 @@
 """The main job's figure: long signals are drawn as their min/max envelope, which keeps every
-extreme of every bucket (no peak is lost), in time order."""
+extreme of every bucket (no peak is lost), in time order; a streamed run's figure is drawn
+from the rows holding those extremes, gathered a chunk at a time."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cosim.duct.report import PLOT_POINTS, envelope, figure8
+from cosim.duct.report import DRAWN, PLOT_POINTS, FigureRows, envelope, figure8
 
 
 def test_the_envelope_keeps_each_buckets_extremes_in_time_order():
@@ -51,3 +52,34 @@ def test_figure8_draws_a_run_that_is_not_ok(tmp_path):
     path = figure8(result, tmp_path / "f.png", 5.0, 10.0, {"status": "stalled",
                                                              "reasons": ["a reason"]})
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_figure_rows_of_a_stream_keep_every_buckets_extremes_in_bounded_memory():
+    rng = np.random.default_rng(3)
+    n, buckets = 360_001, 1000  # a 1 h run's output points at 10 ms
+    names = ["time", "platform.z[1]", *DRAWN]
+    rows = np.zeros(n, dtype=[(name, float) for name in names])
+    rows["time"] = np.arange(n) * 0.01
+    for name in names[1:]:
+        rows[name] = np.cumsum(rng.standard_normal(n))
+    rows["tracker.error[1]"][123_457] = 1e3  # a one-sample peak
+    gathered = FigureRows(n, buckets)
+    for start in range(0, n, 65_536):  # the chunks of a streamed file
+        gathered.add(rows[start:start + 65_536])
+    kept = gathered.result()
+    size = n // buckets
+    assert len(kept) <= buckets * (2 * len(DRAWN) + 1) + size
+    assert np.all(np.diff(kept["time"]) > 0)
+    assert kept[-1] == rows[-1] and 1e3 in kept["tracker.error[1]"]
+    index = np.rint(kept["time"] / 0.01).astype(int)
+    assert np.array_equal(kept, rows[index])  # whole rows of the run, none made up
+    for name in DRAWN:  # every bucket's minimum and maximum of every drawn signal
+        y = rows[name][: buckets * size].reshape(buckets, size)
+        inside = index[index < buckets * size] // size
+        values = kept[name][index < buckets * size]
+        assert np.array_equal(np.maximum.reduceat(values, np.searchsorted(inside,
+                                                                          np.arange(buckets))),
+                              y.max(axis=1))
+        assert np.array_equal(np.minimum.reduceat(values, np.searchsorted(inside,
+                                                                          np.arange(buckets))),
+                              y.min(axis=1))

@@ -156,7 +156,10 @@ def test_cli_scenario_streams_the_every_step_record(tmp_path, capsys):
     assert np.array_equal(read_result(full), every_step)
     import json
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["streamed_to"] == str(full) and summary["metrics_sampled_every_s"] == 0.01
+    assert summary["streamed_to"] == str(full) and summary["metrics_sampled_every_s"] == 0.001
+    # the metrics of every step, read back from the file: those of the run held in memory
+    plain = json.loads((tmp_path / "plain" / "summary.json").read_text())
+    assert {k: v for k, v in summary.items() if k != "streamed_to"} == plain
 
 
 def test_cli_bad_stream_path_fails_before_the_run(tmp_path, capsys):

@@ -16,12 +16,13 @@ import numpy as np
 from cosim.clock import Clock
 from cosim.engines import make_engine
 from cosim.progress import RunProgress
-from cosim.results import SimulationError, check_stream_path, iter_result_chunks, write_csv
+from cosim.results import (ResultWriter, SimulationError, check_stream_path,
+                           iter_result_chunks, write_csv)
 
 from .limits import steady_torque_demand, wall_load_limits
-from .metrics import metric_names, summarize, wheel_torque_limit
+from .metrics import StreamingSummary, metric_names, wheel_torque_limit
 from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRANSIENT
-from .report import figure8, load_sweep_figure
+from .report import FigureRows, figure8, load_sweep_figure
 from .scenarios import RECORD, TRACKERS, duct_cleaning
 
 log = logging.getLogger(__name__)
@@ -65,9 +66,10 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     on, with the limits where they would fail. ``tracker``: 'paper' or 'observer' (the
     paper's tracker fed a load observer's estimate: docs/tracker-observer.md).
     ``stream_to``: a .npy or .csv file the every-step record is streamed to (memory bounded
-    however long the run, :class:`cosim.results.ResultWriter`); results.csv, the figure and
-    the metrics then come from the output points read back from it a chunk at a time (the
-    metrics sampled at the output interval, not every step: the summary says so).
+    however long the run, :class:`cosim.results.ResultWriter`), then read back once a chunk
+    at a time: the metrics of every step (:class:`cosim.duct.metrics.StreamingSummary`, the
+    numbers of the in-memory run), results.csv's output points written as they come, the
+    figure drawn from their per-bucket extremes (:class:`cosim.duct.report.FigureRows`).
     ``replace``: ``{component: FMU path}``, FMUs in place of the scenario's blocks
     (:func:`cosim.duct.scenarios.replace_components`; the load sweep's runs too).
     ``progress``: progress bars on stderr when it is a terminal (:mod:`cosim.progress`).
@@ -109,15 +111,17 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
             full, error = err.result, err
             log.error("run failed: %s", err)
         bar.stage("writing results and figure")
-        if stream_to is not None:  # the output points, a chunk of the file at a time
-            full = result = _streamed_output_points(stream_to, clock)
-            summary.update(metrics_sampled_every_s=summary["csv_output_interval_s"],
-                           streamed_to=str(stream_to))
+        if stream_to is not None:  # the file read once, a chunk at a time
+            result, metrics = _from_stream(stream_to, clock, out / "results.csv",
+                                           StreamingSummary(transient, tau_limit))
+            summary["streamed_to"] = str(stream_to)
         else:
             result = _output_points(full, clock)
-        write_csv(result, out / "results.csv")
+            write_csv(result, out / "results.csv")
+            metrics = StreamingSummary(transient, tau_limit)
+            metrics.add(full)
         try:
-            summary.update(summarize(full, transient=transient, tau_limit=tau_limit))
+            summary.update(metrics.summary())
         except ValueError as err:  # a run that failed early has nothing after the transient
             summary["metrics"] = f"not available: {err}"
         if error is not None:
@@ -137,19 +141,27 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     return summary
 
 
-def _streamed_output_points(path, clock: Clock) -> np.ndarray:
-    """The output points of an every-step record streamed to ``path``, filled into one array
-    (no list of parts and a concatenated copy: the peak is the output points themselves)."""
-    points, first, n = None, 0, 0
-    for chunk in iter_result_chunks(path):
-        if points is None:
-            points = np.empty(clock.n_outputs(), dtype=chunk.dtype)
-        keep = _output_points(chunk, clock, first)
-        points[n:n + len(keep)] = keep
-        first, n = first + len(chunk), n + len(keep)
-    if points is None:
+def _from_stream(path, clock: Clock, csv_path: Path, metrics: StreamingSummary):
+    """One pass over an every-step record streamed to ``path``, a chunk at a time: every row
+    into ``metrics`` (the summary of every step, as in memory), the output points appended
+    to ``csv_path``; returns (the rows the figure draws, :class:`FigureRows`; ``metrics``).
+    Memory: a chunk and the figure's rows, whatever the run's length."""
+    writer, rows, first = None, FigureRows(clock.n_outputs()), 0
+    try:
+        for chunk in iter_result_chunks(path):
+            if writer is None:
+                writer = ResultWriter(csv_path, list(chunk.dtype.names[1:]))
+            metrics.add(chunk)
+            points = _output_points(chunk, clock, first)
+            writer.write(points.view(np.float64).reshape(len(points), -1))
+            rows.add(points)
+            first += len(chunk)
+    finally:
+        if writer is not None:
+            writer.close()
+    if writer is None:
         raise ValueError(f"{path}: no rows were written")
-    return points[:n]
+    return rows.result(), metrics
 
 
 def _output_points(full: np.ndarray, clock: Clock, first: int = 0) -> np.ndarray:

@@ -89,57 +89,153 @@ def summarize(result: np.ndarray, transient: float = TRANSIENT,
       the error window: after the start-up the platform must keep up).
 
     Plus ``status`` and ``reasons`` (module docstring). ``signals`` overrides the recorded
-    names of :data:`SIGNALS` (e.g. ``error='loop.e'``).
+    names of :data:`SIGNALS` (e.g. ``error='loop.e'``). A result too long to hold: feed it a
+    chunk at a time to :class:`StreamingSummary` (the same numbers, bit for bit).
     """
-    unknown = set(signals) - set(SIGNALS)
-    if unknown:
-        raise TypeError(f"summarize: unknown signal keyword(s) {', '.join(sorted(unknown))}; "
-                        f"known: {', '.join(SIGNALS)}")
-    names = {**SIGNALS, **signals}
-    fields = result.dtype.names or ()
-    if "time" not in fields:
-        raise ValueError("summarize: the result has no 'time' field (not a simulation result?)")
-    if not (isinstance(transient, (int, float)) and math.isfinite(transient)):
-        raise ValueError(f"summarize: transient must be a number of seconds, got {transient!r}")
-    time = result["time"]
-    if len(time) == 0:
-        raise ValueError("summarize: the result is empty")
-    col = {key: _elements(result, name) for key, name in names.items()
-           if key != "at_limit" or tau_limit is None}
-    if len(col["error"]) != 2:
-        raise ValueError(f"summarize: expected 2 elements of {names['error']!r} (x, y), "
-                         f"found {len(col['error'])}")
-    after = time >= transient - 1e-9 * max(1.0, abs(transient))
-    if not after.any():
-        raise ValueError(f"summarize: the run ends at {time[-1]:g} s, before the transient "
-                         f"{transient:g} s after which errors are judged; give a shorter "
-                         f"transient or simulate longer")
+    stream = StreamingSummary(transient, tau_limit, **signals)
+    stream.add(result)
+    return stream.summary()
 
-    def stack(key):
-        return np.vstack([result[n] for n in col[key]])
 
-    err = np.abs(stack("error"))
-    tau = np.abs(stack("torque"))
-    if tau_limit is None:
-        limited = stack("at_limit").max(axis=0) > 0.5
-    else:
-        if not (isinstance(tau_limit, (int, float)) and tau_limit > 0
-                and math.isfinite(tau_limit)):
+class StreamingSummary:
+    """:func:`summarize` of a result fed as consecutive chunks of rows (``add``), e.g. read
+    from a streamed file: memory is one chunk, whatever the run's length. Every number is a
+    maximum, a minimum, a count or a sum of path segments; the sums are taken over blocks of
+    :data:`SUM_BLOCK` segments at fixed positions, so the summary is the same bit for bit
+    however the rows are split (and that of :func:`summarize`, which feeds one chunk)."""
+
+    #: path segments per partial sum (a run of up to this many output points sums as one array)
+    SUM_BLOCK = 1 << 16
+
+    def __init__(self, transient: float = TRANSIENT, tau_limit: float | None = None,
+                 **signals):
+        unknown = set(signals) - set(SIGNALS)
+        if unknown:
+            raise TypeError(f"summarize: unknown signal keyword(s) {', '.join(sorted(unknown))}; "
+                            f"known: {', '.join(SIGNALS)}")
+        if not (isinstance(transient, (int, float)) and math.isfinite(transient)):
+            raise ValueError(f"summarize: transient must be a number of seconds, got {transient!r}")
+        if tau_limit is not None and not (isinstance(tau_limit, (int, float)) and tau_limit > 0
+                                          and math.isfinite(tau_limit)):
             raise ValueError(f"summarize: tau_limit must be a positive number [N.m], "
                              f"got {tau_limit!r}")
-        # the saturated torque equals the limit up to rounding of n * (c / n)
-        limited = tau.max(axis=0) >= tau_limit * (1 - 1e-9)
-    p1 = stack("velocity")[0]
-    deviation = _heading_deviation(stack("heading")[0], stack("zd_dot"))
-    progress = _progress(stack("z")[:, after], stack("zd")[:, after])
-    keys = metric_names(transient)
-    values = [1e3 * err[0][after].max(), 1e3 * err[1][after].max(), 1e3 * err.max(),
-              tau.max(), np.abs(stack("command")).max(), 100 * limited.mean(),
-              stack("traction").max(), stack("load").min(), stack("tip").min(),
-              100 * (p1 < 0).mean(), deviation, 100 * progress]
-    summary = {k: float(v) for k, v in zip(keys, values)}
-    summary.update(classify(summary, limited.mean()))
-    return summary
+        self.transient, self.tau_limit = transient, tau_limit
+        self.names = {**SIGNALS, **signals}
+        self.col = None  # the field names per signal, from the first chunk
+        self.rows = self.rows_after = self.limited = self.backward = 0
+        self.last_time = None
+        self.extremes: dict = {}
+        self.previous_after = None  # (z, zd) of the last row after the transient
+        self.lengths = {"z": _BlockSum(self.SUM_BLOCK), "zd": _BlockSum(self.SUM_BLOCK)}
+
+    def _columns(self, result) -> dict:
+        fields = result.dtype.names or ()
+        if "time" not in fields:
+            raise ValueError("summarize: the result has no 'time' field (not a simulation "
+                             "result?)")
+        col = {key: _elements(result, name) for key, name in self.names.items()
+               if key != "at_limit" or self.tau_limit is None}
+        if len(col["error"]) != 2:
+            raise ValueError(f"summarize: expected 2 elements of {self.names['error']!r} (x, y), "
+                             f"found {len(col['error'])}")
+        return col
+
+    def _extreme(self, key: str, value, largest: bool = True) -> None:
+        if value is None:
+            return
+        old = self.extremes.get(key)
+        self.extremes[key] = value if old is None else (max(old, value) if largest
+                                                        else min(old, value))
+
+    def add(self, result: np.ndarray) -> None:
+        """Take the next rows (a structured array of the run's fields, in time order)."""
+        if self.col is None:
+            self.col = self._columns(result)
+        elif tuple(result.dtype.names or ()) != self.fields:
+            raise ValueError("summarize: a chunk with other fields than the first")
+        self.fields = tuple(result.dtype.names)
+        time = result["time"]
+        if len(time) == 0:
+            return
+        transient = self.transient
+        after = time >= transient - 1e-9 * max(1.0, abs(transient))
+
+        def stack(key):
+            return np.vstack([result[n] for n in self.col[key]])
+
+        err = np.abs(stack("error"))
+        tau = np.abs(stack("torque"))
+        if self.tau_limit is None:
+            limited = stack("at_limit").max(axis=0) > 0.5
+        else:  # the saturated torque equals the limit up to rounding of n * (c / n)
+            limited = tau.max(axis=0) >= self.tau_limit * (1 - 1e-9)
+        p1 = stack("velocity")[0]
+        if after.any():
+            self._extreme("error_x", err[0][after].max())
+            self._extreme("error_y", err[1][after].max())
+            z, zd = stack("z")[:, after], stack("zd")[:, after]
+            if self.previous_after is not None:  # the segment across the chunks' boundary
+                z = np.hstack([self.previous_after[0], z])
+                zd = np.hstack([self.previous_after[1], zd])
+            self.lengths["z"].add(np.hypot(*np.diff(z, axis=1)))
+            self.lengths["zd"].add(np.hypot(*np.diff(zd, axis=1)))
+            self.previous_after = (z[:, -1:], zd[:, -1:])
+            self.rows_after += int(after.sum())
+        self._extreme("peak_error", err.max())
+        self._extreme("peak_torque", tau.max())
+        self._extreme("peak_command", np.abs(stack("command")).max())
+        self._extreme("traction", stack("traction").max())
+        self._extreme("load", stack("load").min(), largest=False)
+        self._extreme("tip", stack("tip").min(), largest=False)
+        self._extreme("deviation", _heading_deviation(stack("heading")[0], stack("zd_dot"),
+                                                      none=None))
+        self.limited += int(limited.sum())
+        self.backward += int((p1 < 0).sum())
+        self.rows += len(time)
+        self.last_time = float(time[-1])
+
+    def summary(self) -> dict:
+        """The summary of the rows taken so far (:func:`summarize`'s keys and status)."""
+        if self.col is None or self.rows == 0:
+            raise ValueError("summarize: the result is empty")
+        if self.rows_after == 0:
+            raise ValueError(f"summarize: the run ends at {self.last_time:g} s, before the "
+                             f"transient {self.transient:g} s after which errors are judged; "
+                             f"give a shorter transient or simulate longer")
+        x = self.extremes
+        reference = self.lengths["zd"].total()
+        progress = 1.0 if reference < 1e-12 else self.lengths["z"].total() / reference
+        share = self.limited / self.rows
+        values = [1e3 * x["error_x"], 1e3 * x["error_y"], 1e3 * x["peak_error"],
+                  x["peak_torque"], x["peak_command"], 100 * share, x["traction"], x["load"],
+                  x["tip"], 100 * (self.backward / self.rows), x.get("deviation", 0.0),
+                  100 * progress]
+        summary = {k: float(v) for k, v in zip(metric_names(self.transient), values)}
+        summary.update(classify(summary, share))
+        return summary
+
+
+class _BlockSum:
+    """A sum of values fed in pieces, taken as numpy sums over blocks of ``block`` values at
+    fixed positions, added in order: the same bits however the values are split."""
+
+    def __init__(self, block: int):
+        self.block, self.pending, self.done = block, [], 0.0
+        self.count = 0
+
+    def add(self, values: np.ndarray) -> None:
+        self.pending.append(values)
+        self.count += len(values)
+        if self.count >= self.block:
+            values = np.concatenate(self.pending)
+            full = len(values) - len(values) % self.block
+            for start in range(0, full, self.block):
+                self.done += float(values[start:start + self.block].sum())
+            self.pending, self.count = [values[full:]], len(values) - full
+
+    def total(self) -> float:
+        rest = np.concatenate(self.pending) if self.pending else np.empty(0)
+        return self.done + float(rest.sum()) if len(rest) else self.done
 
 
 def summarizer(transient: float = TRANSIENT, tau_limit: float | None = None):
@@ -179,23 +275,15 @@ def classify(summary: dict, limit_share: float = 0.0) -> dict:
     return {"status": status, "reasons": [r for s in STATUSES for r in reasons[s]]}
 
 
-def _heading_deviation(heading: np.ndarray, zd_dot: np.ndarray) -> float:
-    """Max ``|heading - direction of the reference's velocity|`` [deg], wrapped to [0, 180]."""
+def _heading_deviation(heading: np.ndarray, zd_dot: np.ndarray, none=0.0):
+    """Max ``|heading - direction of the reference's velocity|`` [deg], wrapped to [0, 180];
+    ``none`` where the reference never moves."""
     moving = np.hypot(zd_dot[0], zd_dot[1]) > 1e-12
     if not moving.any():
-        return 0.0
+        return none
     path = np.arctan2(zd_dot[1][moving], zd_dot[0][moving])
     diff = np.angle(np.exp(1j * (heading[moving] - path)))
     return float(np.degrees(np.abs(diff)).max())
-
-
-def _progress(z: np.ndarray, zd: np.ndarray) -> float:
-    """Path length of the tracked point over that of the reference (1: as far; 1 if the
-    reference stands still)."""
-    reference = float(np.hypot(*np.diff(zd, axis=1)).sum())
-    if reference < 1e-12:
-        return 1.0
-    return float(np.hypot(*np.diff(z, axis=1)).sum()) / reference
 
 
 def _elements(result, port: str) -> list[str]:

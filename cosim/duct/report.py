@@ -48,6 +48,54 @@ def envelope(t: np.ndarray, y: np.ndarray, n: int = PLOT_POINTS):
     return np.concatenate([tt, t[m:]]), np.concatenate([yy, y[m:]])
 
 
+#: the signals figure8 draws as envelopes or reads an extreme of (the rest are smooth)
+DRAWN = ("platform.heading", "tracker.error[1]", "tracker.error[2]", "motor.tau[1]",
+         "motor.tau[2]", "platform.tip_margin") + tuple(
+    f"platform.{s}[{i}]" for s in ("F_lateral", "traction_use", "N_required")
+    for i in range(1, 5))
+
+
+class FigureRows:
+    """The rows :func:`figure8` draws of a result too long to hold, taken a chunk at a time
+    (``add``): per bucket of consecutive rows (``rows_total`` / ``buckets`` each), its first
+    row and the rows where a :data:`DRAWN` signal has its minimum or its maximum. The drawn
+    envelopes keep every peak and every extreme figure8 prints; memory: at most
+    2 len(DRAWN) + 1 rows per bucket, whatever the run's length."""
+
+    def __init__(self, rows_total: int, buckets: int = PLOT_POINTS):
+        self.size = max(1, int(rows_total) // max(1, int(buckets)))
+        self.kept: list = []
+        self.pending = None
+
+    def add(self, rows: np.ndarray) -> None:
+        """Take the next rows (a structured array, in time order)."""
+        data = rows if self.pending is None else np.concatenate([self.pending, rows])
+        whole = len(data) - len(data) % self.size
+        if whole:
+            self.kept.append(self._extremes(data[:whole]))
+        self.pending = data[whole:].copy()  # a copy: the chunk itself is let go
+
+    def _extremes(self, data: np.ndarray) -> np.ndarray:
+        n = len(data) // self.size
+        base = np.arange(n) * self.size
+        keep = [base]
+        for name in DRAWN:
+            if name in (data.dtype.names or ()):
+                y = data[name].reshape(n, self.size)
+                if np.isfinite(y).all():
+                    keep += [base + y.argmin(axis=1), base + y.argmax(axis=1)]
+                else:  # a non-finite value: that signal's rows whole, as envelope() draws it
+                    keep.append(np.arange(len(data)))
+        return data[np.unique(np.concatenate(keep))]
+
+    def result(self) -> np.ndarray:
+        """The rows kept so far, in time order (the last, partial bucket whole)."""
+        parts = self.kept + ([self.pending] if self.pending is not None else [])
+        if not parts:
+            raise ValueError("FigureRows: no rows were added")
+        return np.concatenate(parts)
+
+
 def _title(summary: dict) -> str:
     return (f"duct cleaning: preset '{summary.get('preset', '?')}', engine "
             f"{summary.get('engine', '?')}, step {1e3 * summary.get('step_s', float('nan')):g} ms,"
