@@ -15,11 +15,44 @@ SCENARIO_ONLY = {"preset": "--preset", "brush_force": "--brush-force",
                  "tracker_ignores_load": "--tracker-ignores-load", "load_sweep": "--load-sweep",
                  "sweep_stop": "--sweep-stop", "engine": "--engine",
                  "wall_reaction": "--wall-reaction", "tracker": "--tracker",
-                 "replace": "--replace"}
+                 "replace": "--replace", "events": "--events"}
 #: their defaults (a file run refuses any of them set otherwise)
 _RUN_DEFAULTS = {"preset": "reproduction", "brush_force": 50.0, "tracker_ignores_load": False,
                  "load_sweep": False, "sweep_stop": None, "engine": "compiled",
-                 "wall_reaction": False, "tracker": "paper", "replace": None}
+                 "wall_reaction": False, "tracker": "paper", "replace": None, "events": None}
+#: --solver: a model-exchange FMU's (fmu.load) and the scenario's (the compiled engine's)
+FMU_SOLVERS, SCENARIO_SOLVERS = ("rk4", "cvode"), ("rk4", "dopri5")
+
+
+def solver_argument(text: str):
+    """``--solver``: 'rk4', 'cvode', or 'dopri5[,rtol=R][,atol=A]' (a dict
+    ``{'method': 'dopri5', 'rtol': R, 'atol': A}``, the keys given); which applies where is
+    checked against the run (:func:`_run`)."""
+    method, *options = [part.strip() for part in text.split(",")]
+    if method not in FMU_SOLVERS + SCENARIO_SOLVERS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected rk4 or cvode (a model-exchange FMU), rk4 or "
+            f"dopri5[,rtol=R,atol=A] (the scenario)")
+    if not options:
+        return method
+    if method != "dopri5":
+        raise argparse.ArgumentTypeError(f"{text!r}: only dopri5 takes options (rtol=, atol=)")
+    solver = {"method": method}
+    for option in options:
+        key, sep, value = option.partition("=")
+        if key not in ("rtol", "atol") or not sep or key in solver:
+            raise argparse.ArgumentTypeError(f"{text!r}: {option!r}: expected rtol=R or atol=A, "
+                                             f"each at most once")
+        try:
+            solver[key] = positive_float(value)
+        except argparse.ArgumentTypeError as err:
+            raise argparse.ArgumentTypeError(f"{text!r}: {key}: {err}") from None
+    return solver
+
+
+def _solver_text(solver) -> str:
+    return solver if isinstance(solver, str) else ",".join(
+        [solver["method"]] + [f"{k}={v:g}" for k, v in solver.items() if k != "method"])
 
 
 def replacement(text: str):
@@ -80,9 +113,13 @@ def _add_run(subparsers):
     one.add_argument("--kind", choices=("cs", "me"), default=None,
                      help="interface: co-simulation or model exchange (default: co-simulation "
                           "if the FMU has it)")
-    one.add_argument("--solver", choices=("rk4", "cvode"), default=None,
-                     help="model exchange: fixed-step RK4 (default) or SUNDIALS CVode "
-                          "(BDF, variable step)")
+    p.add_argument("--solver", type=solver_argument, default=None,
+                   metavar="{rk4,cvode,dopri5[,rtol=R,atol=A]}",
+                   help="a model-exchange FMU: fixed-step RK4 (default) or SUNDIALS CVode "
+                        "(BDF, variable step); the built-in scenario (engine compiled): "
+                        "fixed-step RK4 (default) or Dormand-Prince 5(4) with error control, "
+                        "each macro step its longest step (rtol default 1e-6, atol 1e-9); "
+                        "summary.json and the figure name the solver")
     one.add_argument("--tolerance", type=positive_float, default=None,
                      help="CVode's relative tolerance (default: the FMU's default experiment, "
                           "else 1e-6)")
@@ -127,6 +164,10 @@ def _add_run(subparsers):
                                "the load")
     scenario.add_argument("--sweep-stop", type=positive_float, default=None,
                           help="stop time of each sweep run [s] (default: --stop)")
+    scenario.add_argument("--events", choices=("land",), default=_RUN_DEFAULTS["events"],
+                          help="land: split the steps at the blocks' time events (the brush's "
+                               "contact changes), so no step straddles one (engine compiled; "
+                               "default: fixed steps)")
     scenario.add_argument("--replace", action="append", type=replacement, default=None,
                           metavar="COMPONENT=FMU",
                           help="run with this FMU in place of the loop's component (reference, "
@@ -148,13 +189,27 @@ def _run(args):
         if given:
             raise UsageError(f"{', '.join(given)}: only for the built-in scenario "
                              f"({', '.join(SCENARIOS)}), not for the file {args.system}")
+        if args.solver is not None and _solver_text(args.solver).split(",")[0] not in FMU_SOLVERS:
+            raise UsageError(f"--solver {_solver_text(args.solver)}: only for the built-in "
+                             f"scenario ({', '.join(SCENARIOS)}); a model-exchange FMU takes "
+                             f"{' or '.join(FMU_SOLVERS)}")
         return run_file(args)
     from .cli_tools import FILE_ONLY, FMU_ONLY
     for options, files in ((FMU_ONLY, "a single .fmu file"), (FILE_ONLY, "an .fmu or .ssp file")):
-        given = [opt for dest, opt in options.items() if getattr(args, dest) not in (None, False)]
+        given = [opt for dest, opt in options.items()
+                 if dest != "solver" and getattr(args, dest) not in (None, False)]
         if given:
             raise UsageError(f"{', '.join(given)}: only for {files}, not for the "
                              f"{args.system} scenario (its components are native blocks)")
+    if args.solver is not None and _solver_text(args.solver).split(",")[0] not in \
+            SCENARIO_SOLVERS:
+        raise UsageError(f"--solver {args.solver}: only for a single model-exchange .fmu file; "
+                         f"the {args.system} scenario takes rk4 or dopri5[,rtol=R,atol=A]")
+    options = ([f"--events {args.events}"] if args.events is not None else []) + \
+        ([f"--solver {_solver_text(args.solver)}"] if args.solver not in (None, "rk4") else [])
+    if options and args.engine != "compiled":
+        raise UsageError(f"{', '.join(options)}: options of --engine compiled (the loop's "
+                         f"equations in C), not of --engine {args.engine}")
     if args.start not in (None, 0.0):
         raise UsageError(f"--start {args.start:g}: the {args.system} scenario always starts at 0 s")
     if args.sweep_stop is not None and not args.load_sweep:
@@ -176,7 +231,9 @@ def _run_scenario(args):
                                     load_sweep=args.load_sweep, sweep_stop=args.sweep_stop,
                                     wall_reaction=1.0 if args.wall_reaction else 0.0,
                                     tracker=args.tracker, replace=dict(args.replace or ()),
-                                    stream_to=args.stream, progress=not args.no_progress)
+                                    stream_to=args.stream, progress=not args.no_progress,
+                                    events=args.events,
+                                    solver=None if args.solver == "rk4" else args.solver)
     except SweepInterrupted as err:  # Ctrl-C in the load sweep: what finished is written
         print(f"cosim run: interrupted in the load sweep ({err.args[0]}); wrote {args.out}/"
               f"results.csv, summary.json (\"interrupted\": true), load_sweep.csv with the "

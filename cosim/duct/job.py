@@ -34,8 +34,13 @@ DEFAULT_ENGINE = "compiled"
 
 
 def check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
-                    wall_reaction=0.0, tracker="paper") -> Clock:
-    """Validate the job's arguments before anything runs or is written; returns the clock."""
+                    wall_reaction=0.0, tracker="paper", events=None, solver=None) -> Clock:
+    """Validate the job's arguments before anything runs or is written; returns the clock.
+    (``solver``'s own values are checked by the compiled engine, before it runs.)"""
+    options = {k: v for k, v in (("events", events), ("solver", solver)) if v is not None}
+    if options and engine != "compiled":
+        raise ValueError(f"{', '.join(f'{k}={v!r}' for k, v in options.items())}: options of "
+                         f"engine 'compiled', not of engine {engine!r}")
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     if tracker not in TRACKERS:
@@ -55,7 +60,7 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
                       output_interval=0.01, engine=DEFAULT_ENGINE, F_s=50.0, load_model=1.0,
                       load_sweep=False, sweep_forces=None, sweep_stop=None,
                       wall_reaction=0.0, tracker="paper", replace=None, stream_to=None,
-                      progress=False) -> dict:
+                      progress=False, events=None, solver=None) -> dict:
     """Run the scenario; write results.csv, figure8.png, summary.json (and the load sweep).
 
     Every step is recorded for the metrics (a saturation episode of a few steps counts); the
@@ -73,9 +78,14 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     ``replace``: ``{component: FMU path}``, FMUs in place of the scenario's blocks
     (:func:`cosim.duct.scenarios.replace_components`; the load sweep's runs too).
     ``progress``: progress bars on stderr when it is a terminal (:mod:`cosim.progress`).
+    ``events`` ('land') and ``solver`` ('dopri5' or ``{'method': 'dopri5', 'rtol': ...,
+    'atol': ...}``): options of the compiled engine (:class:`fmu.compiled.CompiledEngine`),
+    the load sweep's runs too; the summary's ``solver`` and ``events`` say what ran (RK4 at
+    fixed steps by default), and the figure's title.
     """
     clock = check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
-                            wall_reaction, tracker)
+                            wall_reaction, tracker, events, solver)
+    options = {k: v for k, v in (("events", events), ("solver", solver)) if v is not None}
     if stream_to is not None:
         stream_to = check_stream_path(stream_to)
     out = Path(out)
@@ -86,7 +96,7 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
         system = duct_cleaning(preset, F_s=F_s, load_model=load_model,
                                brush={"wall_reaction": wall_reaction}, tracker=tracker,
                                replace=replace)
-        runner = make_engine(system, engine)
+        runner = make_engine(system, engine, **options)
         bar.stage(f"simulating ({runner.name})")
         out.mkdir(parents=True, exist_ok=True)
         tau_limit = wheel_torque_limit(preset)
@@ -95,7 +105,9 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
                    "engine_requested": engine,
                    "tracker": f"{tracker}, " + ("load known" if load_model == 1 else "load unknown"
                                                 if load_model == 0 else f"load_model {load_model:g}"),
-                   "F_s_N": F_s, "wall_reaction": wall_reaction, "stop_s": stop, "step_s": step,
+                   "F_s_N": F_s, "wall_reaction": wall_reaction,
+                   "solver": _solver_of(runner),
+                   "events": events or "none", "stop_s": stop, "step_s": step,
                    "metrics_sampled_every_s": step, "csv_output_interval_s": clock.output_ticks /
                    clock.D, "error_window_s": [transient, stop], "wheel_torque_limit_Nm": tau_limit}
         if replace:
@@ -134,11 +146,18 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     if load_sweep:
         summary["load_sweep"], stopped = _load_sweep(
             preset, out, sweep_forces, sweep_stop or stop, step, engine,
-            min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress)
+            min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress, options)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if stopped is not None:  # Ctrl-C in the load sweep: raised once its runs are written
         raise stopped
     return summary
+
+
+def _solver_of(runner) -> dict:
+    """What integrated the run: {'method': 'rk4'} (fixed steps: every engine's default), or the
+    compiled engine's DOPRI5 with its tolerances."""
+    solver = getattr(runner, "solver", None) or {}
+    return dict(solver) if solver.get("method", "rk4") != "rk4" else {"method": "rk4"}
 
 
 def _from_stream(path, clock: Clock, csv_path: Path, metrics: StreamingSummary):
@@ -198,7 +217,7 @@ def _assumptions(system, preset, F_s, wall_reaction, summary) -> list[str]:
 
 
 def _load_sweep(preset, out, forces, stop, step, engine, transient, tracker="paper",
-                replace=None, progress=False):
+                replace=None, progress=False, options=None):
     """Max error after the transient against brush force, tracker knowing / ignoring the load:
     (the summary's entry, the SweepInterrupted of a Ctrl-C or None). After Ctrl-C the
     finished runs are written, the others are 'not run'."""
@@ -211,7 +230,8 @@ def _load_sweep(preset, out, forces, stop, step, engine, transient, tracker="pap
                       fixed={"preset": preset, "tracker": tracker,
                              **({"replace": replace} if replace else {})},
                       stop_time=stop, step=step, engine=engine, transient=transient,
-                      tau_limit=wheel_torque_limit(preset), progress=progress)
+                      tau_limit=wheel_torque_limit(preset), progress=progress,
+                      simulate=options or None)
     except SweepInterrupted as err:
         stopped, table = err, err.result
     table.to_csv(out / "load_sweep.csv")

@@ -96,9 +96,20 @@ class FigureRows:
         return np.concatenate(parts)
 
 
+def solver_label(summary: dict) -> str:
+    """The solver of a run as its summary gives it: 'RK4', 'DOPRI5 (rtol 1e-06, atol 1e-09)',
+    with ', steps landing on time events' if they did."""
+    solver = summary.get("solver") or {"method": "rk4"}
+    text = solver.get("method", "?").upper() + ("" if solver.get("method") == "rk4" else
+                                                f" (rtol {solver.get('rtol', float('nan')):g}, "
+                                                f"atol {solver.get('atol', float('nan')):g})")
+    return text + (", steps landing on time events" if summary.get("events") == "land" else "")
+
+
 def _title(summary: dict) -> str:
     return (f"duct cleaning: preset '{summary.get('preset', '?')}', engine "
-            f"{summary.get('engine', '?')}, step {1e3 * summary.get('step_s', float('nan')):g} ms,"
+            f"{summary.get('engine', '?')}, {solver_label(summary)}, "
+            f"step {1e3 * summary.get('step_s', float('nan')):g} ms,"
             f" F_s = {summary.get('F_s_N', float('nan')):g} N, tracker: "
             f"{summary.get('tracker', '?')}")
 
