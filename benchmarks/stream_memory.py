@@ -4,9 +4,11 @@ streamed to a file (``System.simulate(stream_to=...)``, :class:`cosim.results.Re
 the process's peak RSS (``resource.getrusage``), the wall time and the rows.
 
     python -m benchmarks.stream_memory --engine compiled [--stream out.npy] [--stop 3600]
+    python -m benchmarks.stream_memory --cli --stream out.npy [--stop 3600] [--out folder]
 
 prints one JSON line; each configuration runs in a process of its own (peak RSS is per
-process).
+process). ``--cli``: the main job instead (``cosim run duct-cleaning --stop S --stream FILE``:
+the run, then the file read back for the metrics, results.csv and the figure).
 """
 from __future__ import annotations
 
@@ -26,7 +28,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--stop", type=float, default=3600.0, help="simulated time [s]")
     parser.add_argument("--step", type=float, default=1e-3, help="step and record interval [s]")
     parser.add_argument("--stream", default=None, help="a .npy or .csv file to stream to")
+    parser.add_argument("--cli", action="store_true",
+                        help="run the CLI's main job (its record, its 1 ms step) instead")
+    parser.add_argument("--out", default="stream_memory_out", help="--cli: its output folder")
     args = parser.parse_args(argv)
+    if args.cli:
+        return _cli_job(args)
     system = duct_cleaning("reproduction")
     t0 = time.perf_counter()
     result = system.simulate(0.0, args.stop, args.step, args.step, None, engine=args.engine,
@@ -41,6 +48,21 @@ def main(argv=None) -> dict:
               "rows": rows, "columns": columns, "result_MB": round(size / 1e6, 1),
               "peak_rss_MB": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
               "seconds": round(seconds, 2)}
+    print(json.dumps(report))
+    return report
+
+
+def _cli_job(args) -> dict:
+    """The main job, streamed or not, in this process: its peak RSS and wall time."""
+    from cosim.cli import main as cosim
+    t0 = time.perf_counter()
+    code = cosim(["run", "duct-cleaning", "--stop", f"{args.stop:g}", "--out", args.out,
+                  "--engine", args.engine, "--no-progress"]
+                 + (["--stream", args.stream] if args.stream else []))
+    report = {"cli": True, "engine": args.engine, "stop_s": args.stop, "stream": args.stream,
+              "exit_code": code,
+              "peak_rss_MB": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+              "seconds": round(time.perf_counter() - t0, 2)}
     print(json.dumps(report))
     return report
 

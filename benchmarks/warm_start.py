@@ -18,7 +18,7 @@ import subprocess
 import sys
 
 _CHILD = """
-import json, time
+import json, sys, time
 t0 = time.perf_counter()
 from cosim.duct.scenarios import duct_cleaning
 from cosim.engines import make_engine
@@ -27,7 +27,8 @@ system = duct_cleaning("reproduction")
 t2 = time.perf_counter()
 make_engine(system, "compiled")
 t3 = time.perf_counter()
-print(json.dumps({"import": t1 - t0, "build": t2 - t1, "engine": t3 - t2}))
+print(json.dumps({"import": t1 - t0, "build": t2 - t1, "engine": t3 - t2,
+                  "imported": [m for m in ("sympy", "scipy") if m in sys.modules]}))
 """
 
 
@@ -49,6 +50,8 @@ def main(argv=None) -> int:
         values = [r[key] for r in runs]
         print(f"{key:8s} median {statistics.median(values) * 1e3:8.1f} ms   "
               f"min {min(values) * 1e3:8.1f} ms   max {max(values) * 1e3:8.1f} ms")
+    heavy = sorted({m for r in runs for m in r.get("imported", [])})
+    print(f"imported by a warm process: {', '.join(heavy) or 'neither SymPy nor SciPy'}")
     return 0
 
 
