@@ -30,6 +30,9 @@ class LazyModule:
     def __repr__(self) -> str:
         return f"<lazily imported module {self._lazy_name!r}>"
 
+    def __reduce__(self):  # pickled by name, as a module is (never its copied names)
+        return (lazy, (self._lazy_name,))
+
 
 def lazy(name: str) -> LazyModule:
     """A stand-in for ``import name`` that imports it on first attribute access."""

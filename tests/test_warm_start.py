@@ -68,6 +68,19 @@ def test_a_lazy_module_imports_on_first_attribute_access():
         module.no_such_name
 
 
+def test_a_lazy_module_pickles_by_name():
+    import pickle
+
+    import cloudpickle
+    module = lazy("colorsys")
+    module.rgb_to_hsv  # loaded: its names copied onto it, which must not be pickled
+    for dumps in (pickle.dumps, cloudpickle.dumps):
+        data = dumps(module)
+        assert len(data) < 200
+        again = pickle.loads(data)
+        assert isinstance(again, LazyModule) and again.hsv_to_rgb(0.0, 0.0, 1.0) == (1.0, 1.0, 1.0)
+
+
 def test_the_printers_are_sympys_printers_made_on_first_use():
     import sympy as sp
     from sympy.printing.c import C99CodePrinter
