@@ -122,6 +122,7 @@ class StreamingSummary:
         self.transient, self.tau_limit = transient, tau_limit
         self.names = {**SIGNALS, **signals}
         self.col = None  # the field names per signal, from the first chunk
+        self.fields = None  # the first chunk's fields: every chunk has them
         self.rows = self.rows_after = self.limited = self.backward = 0
         self.last_time = None
         self.extremes: dict = {}
@@ -151,9 +152,9 @@ class StreamingSummary:
         """Take the next rows (a structured array of the run's fields, in time order)."""
         if self.col is None:
             self.col = self._columns(result)
+            self.fields = tuple(result.dtype.names)
         elif tuple(result.dtype.names or ()) != self.fields:
             raise ValueError("summarize: a chunk with other fields than the first")
-        self.fields = tuple(result.dtype.names)
         time = result["time"]
         if len(time) == 0:
             return
