@@ -527,9 +527,7 @@ class _CachedEquations(Equations):
         self.__dict__.update(fields)
         self.__dict__["_store"] = store
 
-    def __getattr__(self, name):  # only called for attributes not yet in __dict__
-        if name not in _SYMBOLIC:
-            raise AttributeError(name)
+    def _load_symbolic(self, name):
         data = self._store.read("symbolic.pickle")
         try:
             if data is None:
@@ -544,6 +542,24 @@ class _CachedEquations(Equations):
 
     def __reduce__(self):  # pickled (e.g. to a worker process) as a plain Equations
         return (Equations, tuple(getattr(self, f) for f in Equations.__dataclass_fields__))
+
+
+class _ReadOnFirstUse:
+    """A symbolic field of :class:`_CachedEquations`, read from the cache entry on first use
+    (then from the instance's own dict). A descriptor, not ``__getattr__``: a field with a
+    class-level default (``next_event = None``) would otherwise answer with the default."""
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else obj._load_symbolic(self.name)
+
+
+for _name in _SYMBOLIC:
+    setattr(_CachedEquations, _name, _ReadOnFirstUse())
+    _CachedEquations.__dict__[_name].__set_name__(_CachedEquations, _name)
+del _name
 
 
 def _read_equations(store) -> Optional[tuple]:

@@ -4,6 +4,8 @@ SymPy and no SciPy: building the System and running the CLI's main job need neit
 subprocess after a warm-up run in the same cache."""
 from __future__ import annotations
 
+import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -55,6 +57,24 @@ def test_a_python_engine_run_of_cached_blocks_imports_no_sympy():
            "duct_cleaning('reproduction').simulate(0.0, 0.01, 1e-3, engine='cosim')")
     run_python(run)
     assert run_python(run) == ""
+
+
+def test_equations_read_from_the_cache_keep_their_time_and_time_events(tmp_path):
+    # a cache of its own: the first process declares the brush, the second reads it back
+    # (its symbolic fields on first use; next_event's class default must not answer for it)
+    code = ("import sys\n"
+            "from blocks import BrushArmLoad\n"
+            "b = BrushArmLoad('brush')\n"
+            "print(type(b.equations).__name__, 'sympy' in sys.modules)\n"
+            "print(repr(b.next_event(0.0)), repr(b.next_event(1.0)), b.equations.time)\n")
+    env = dict(os.environ, SKIDSTEER_CACHE=str(tmp_path / "cache"))
+    runs = [subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, text=True,
+                           capture_output=True, timeout=600, check=True).stdout.splitlines()
+            for _ in range(2)]
+    assert runs[0][0] == "Equations True" and runs[1][0] == "_CachedEquations False"
+    assert runs[0][1] == runs[1][1]
+    first, second, time = runs[1][1].split()
+    assert 0.0 < float(first) < 1.0 < float(second) < math.inf and time == "time"
 
 
 def test_a_lazy_module_imports_on_first_attribute_access():
