@@ -16,12 +16,13 @@ import numpy as np
 from cosim.clock import Clock
 from cosim.engines import make_engine
 from cosim.progress import RunProgress
-from cosim.results import SimulationError, check_stream_path, iter_result_chunks, write_csv
+from cosim.results import (ResultWriter, SimulationError, check_stream_path,
+                           iter_result_chunks, write_csv)
 
 from .limits import steady_torque_demand, wall_load_limits
-from .metrics import metric_names, summarize, wheel_torque_limit
+from .metrics import StreamingSummary, metric_names, wheel_torque_limit
 from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRANSIENT
-from .report import figure8, load_sweep_figure
+from .report import FigureRows, figure8, load_sweep_figure
 from .scenarios import RECORD, TRACKERS, duct_cleaning
 
 log = logging.getLogger(__name__)
@@ -33,8 +34,13 @@ DEFAULT_ENGINE = "compiled"
 
 
 def check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
-                    wall_reaction=0.0, tracker="paper") -> Clock:
-    """Validate the job's arguments before anything runs or is written; returns the clock."""
+                    wall_reaction=0.0, tracker="paper", events=None, solver=None) -> Clock:
+    """Validate the job's arguments before anything runs or is written; returns the clock.
+    (``solver``'s own values are checked by the compiled engine, before it runs.)"""
+    options = {k: v for k, v in (("events", events), ("solver", solver)) if v is not None}
+    if options and engine != "compiled":
+        raise ValueError(f"{', '.join(f'{k}={v!r}' for k, v in options.items())}: options of "
+                         f"engine 'compiled', not of engine {engine!r}")
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     if tracker not in TRACKERS:
@@ -54,7 +60,7 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
                       output_interval=0.01, engine=DEFAULT_ENGINE, F_s=50.0, load_model=1.0,
                       load_sweep=False, sweep_forces=None, sweep_stop=None,
                       wall_reaction=0.0, tracker="paper", replace=None, stream_to=None,
-                      progress=False) -> dict:
+                      progress=False, events=None, solver=None) -> dict:
     """Run the scenario; write results.csv, figure8.png, summary.json (and the load sweep).
 
     Every step is recorded for the metrics (a saturation episode of a few steps counts); the
@@ -65,15 +71,21 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     on, with the limits where they would fail. ``tracker``: 'paper' or 'observer' (the
     paper's tracker fed a load observer's estimate: docs/tracker-observer.md).
     ``stream_to``: a .npy or .csv file the every-step record is streamed to (memory bounded
-    however long the run, :class:`cosim.results.ResultWriter`); results.csv, the figure and
-    the metrics then come from the output points read back from it a chunk at a time (the
-    metrics sampled at the output interval, not every step: the summary says so).
+    however long the run, :class:`cosim.results.ResultWriter`), then read back once a chunk
+    at a time: the metrics of every step (:class:`cosim.duct.metrics.StreamingSummary`, the
+    numbers of the in-memory run), results.csv's output points written as they come, the
+    figure drawn from their per-bucket extremes (:class:`cosim.duct.report.FigureRows`).
     ``replace``: ``{component: FMU path}``, FMUs in place of the scenario's blocks
     (:func:`cosim.duct.scenarios.replace_components`; the load sweep's runs too).
     ``progress``: progress bars on stderr when it is a terminal (:mod:`cosim.progress`).
+    ``events`` ('land') and ``solver`` ('dopri5' or ``{'method': 'dopri5', 'rtol': ...,
+    'atol': ...}``): options of the compiled engine (:class:`fmu.compiled.CompiledEngine`),
+    the load sweep's runs too; the summary's ``solver`` and ``events`` say what ran (RK4 at
+    fixed steps by default), and the figure's title.
     """
     clock = check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
-                            wall_reaction, tracker)
+                            wall_reaction, tracker, events, solver)
+    options = {k: v for k, v in (("events", events), ("solver", solver)) if v is not None}
     if stream_to is not None:
         stream_to = check_stream_path(stream_to)
     out = Path(out)
@@ -84,7 +96,7 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
         system = duct_cleaning(preset, F_s=F_s, load_model=load_model,
                                brush={"wall_reaction": wall_reaction}, tracker=tracker,
                                replace=replace)
-        runner = make_engine(system, engine)
+        runner = make_engine(system, engine, **options)
         bar.stage(f"simulating ({runner.name})")
         out.mkdir(parents=True, exist_ok=True)
         tau_limit = wheel_torque_limit(preset)
@@ -93,7 +105,9 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
                    "engine_requested": engine,
                    "tracker": f"{tracker}, " + ("load known" if load_model == 1 else "load unknown"
                                                 if load_model == 0 else f"load_model {load_model:g}"),
-                   "F_s_N": F_s, "wall_reaction": wall_reaction, "stop_s": stop, "step_s": step,
+                   "F_s_N": F_s, "wall_reaction": wall_reaction,
+                   "solver": _solver_of(runner),
+                   "events": events or "none", "stop_s": stop, "step_s": step,
                    "metrics_sampled_every_s": step, "csv_output_interval_s": clock.output_ticks /
                    clock.D, "error_window_s": [transient, stop], "wheel_torque_limit_Nm": tau_limit}
         if replace:
@@ -109,15 +123,17 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
             full, error = err.result, err
             log.error("run failed: %s", err)
         bar.stage("writing results and figure")
-        if stream_to is not None:  # the output points, a chunk of the file at a time
-            full = result = _streamed_output_points(stream_to, clock)
-            summary.update(metrics_sampled_every_s=summary["csv_output_interval_s"],
-                           streamed_to=str(stream_to))
+        if stream_to is not None:  # the file read once, a chunk at a time
+            result, metrics = _from_stream(stream_to, clock, out / "results.csv",
+                                           StreamingSummary(transient, tau_limit))
+            summary["streamed_to"] = str(stream_to)
         else:
             result = _output_points(full, clock)
-        write_csv(result, out / "results.csv")
+            write_csv(result, out / "results.csv")
+            metrics = StreamingSummary(transient, tau_limit)
+            metrics.add(full)
         try:
-            summary.update(summarize(full, transient=transient, tau_limit=tau_limit))
+            summary.update(metrics.summary())
         except ValueError as err:  # a run that failed early has nothing after the transient
             summary["metrics"] = f"not available: {err}"
         if error is not None:
@@ -130,26 +146,41 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     if load_sweep:
         summary["load_sweep"], stopped = _load_sweep(
             preset, out, sweep_forces, sweep_stop or stop, step, engine,
-            min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress)
+            min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress, options)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if stopped is not None:  # Ctrl-C in the load sweep: raised once its runs are written
         raise stopped
     return summary
 
 
-def _streamed_output_points(path, clock: Clock) -> np.ndarray:
-    """The output points of an every-step record streamed to ``path``, filled into one array
-    (no list of parts and a concatenated copy: the peak is the output points themselves)."""
-    points, first, n = None, 0, 0
-    for chunk in iter_result_chunks(path):
-        if points is None:
-            points = np.empty(clock.n_outputs(), dtype=chunk.dtype)
-        keep = _output_points(chunk, clock, first)
-        points[n:n + len(keep)] = keep
-        first, n = first + len(chunk), n + len(keep)
-    if points is None:
+def _solver_of(runner) -> dict:
+    """What integrated the run: {'method': 'rk4'} (fixed steps: every engine's default), or the
+    compiled engine's DOPRI5 with its tolerances."""
+    solver = getattr(runner, "solver", None) or {}
+    return dict(solver) if solver.get("method", "rk4") != "rk4" else {"method": "rk4"}
+
+
+def _from_stream(path, clock: Clock, csv_path: Path, metrics: StreamingSummary):
+    """One pass over an every-step record streamed to ``path``, a chunk at a time: every row
+    into ``metrics`` (the summary of every step, as in memory), the output points appended
+    to ``csv_path``; returns (the rows the figure draws, :class:`FigureRows`; ``metrics``).
+    Memory: a chunk and the figure's rows, whatever the run's length."""
+    writer, rows, first = None, FigureRows(clock.n_outputs()), 0
+    try:
+        for chunk in iter_result_chunks(path):
+            if writer is None:
+                writer = ResultWriter(csv_path, list(chunk.dtype.names[1:]))
+            metrics.add(chunk)
+            points = _output_points(chunk, clock, first)
+            writer.write(points.view(np.float64).reshape(len(points), -1))
+            rows.add(points)
+            first += len(chunk)
+    finally:
+        if writer is not None:
+            writer.close()
+    if writer is None:
         raise ValueError(f"{path}: no rows were written")
-    return points[:n]
+    return rows.result(), metrics
 
 
 def _output_points(full: np.ndarray, clock: Clock, first: int = 0) -> np.ndarray:
@@ -186,7 +217,7 @@ def _assumptions(system, preset, F_s, wall_reaction, summary) -> list[str]:
 
 
 def _load_sweep(preset, out, forces, stop, step, engine, transient, tracker="paper",
-                replace=None, progress=False):
+                replace=None, progress=False, options=None):
     """Max error after the transient against brush force, tracker knowing / ignoring the load:
     (the summary's entry, the SweepInterrupted of a Ctrl-C or None). After Ctrl-C the
     finished runs are written, the others are 'not run'."""
@@ -199,7 +230,8 @@ def _load_sweep(preset, out, forces, stop, step, engine, transient, tracker="pap
                       fixed={"preset": preset, "tracker": tracker,
                              **({"replace": replace} if replace else {})},
                       stop_time=stop, step=step, engine=engine, transient=transient,
-                      tau_limit=wheel_torque_limit(preset), progress=progress)
+                      tau_limit=wheel_torque_limit(preset), progress=progress,
+                      simulate=options or None)
     except SweepInterrupted as err:
         stopped, table = err, err.result
     table.to_csv(out / "load_sweep.csv")
