@@ -282,15 +282,48 @@ class LoopRHS(PlainRHS):
         return [ys[i][j] for i, j in self.where]
 
 
+class FusedRHS(LoopRHS):
+    """:class:`LoopRHS` whose right-hand side is ONE generated straight-line function: every
+    block's generated functions printed inline, the transfers reduced to names, repeated
+    expressions computed once (``cosim.fused.fused_rk4(..., rates=True)``: the monolithic
+    engine's first RK4 stage, the same operations as the per-block path). The fairest Python
+    right-hand side the project can give a peer; the recorded outputs as :class:`LoopRHS`."""
+
+    def __init__(self, system, record):
+        super().__init__(system, record)
+        from cosim.engines import MonolithicEngine
+        from cosim.fused import fused_rk4
+        engine = MonolithicEngine(system)
+        rates = fused_rk4(engine, engine.everything, engine.plan.connected, rates=True)
+        if rates is None:
+            raise ValueError(f"{system.name}: no fused right-hand side (an algebraic loop or "
+                             f"a block function that cannot be inlined)")
+        # the engine's state vector (component order) against this class's (self.nodes)
+        spans = {comp.name: sl for comp, sl in engine.state_spans}
+        order = [j for nd in self.nodes if nd.nx
+                 for j in range(spans[nd.name].start, spans[nd.name].stop)]
+        self._rates = rates
+        self._order = None if order == list(range(len(order))) else order
+
+    def __call__(self, t, X):
+        X = np.asarray(X, dtype=float)
+        if self._order is None:
+            return self._rates(float(t), X.tolist())
+        X_engine = [0.0] * len(X)
+        for v, j in zip(X.tolist(), self._order):
+            X_engine[j] = v
+        dX = self._rates(float(t), X_engine)
+        return [dX[j] for j in self._order]
+
+
 def run_control_fused(system, record, stop, output_interval, rtol=RTOL, atol=ATOL):
     """python-control with ONE ``control.nlsys`` for the whole loop: its update function is
-    the loop's right-hand side (:class:`LoopRHS`: every block's generated functions in
-    evaluation order, only the connected outputs), its output function the recorded outputs;
-    no interconnect, no signal names."""
+    the loop's right-hand side (:class:`FusedRHS`: one generated straight-line function), its
+    output function the recorded outputs; no interconnect, no signal names."""
     import control
-    rhs = LoopRHS(system, record)
-    counter = count_first_rhs(rhs.nodes)
-    loop = control.nlsys(lambda t, x, u, params: rhs(t, x),
+    rhs = FusedRHS(system, record)
+    counter = Counter(rhs)  # right-hand-side evaluations
+    loop = control.nlsys(lambda t, x, u, params: counter(t, x),
                          lambda t, x, u, params: rhs.recorded(t, x), states=len(rhs.x0),
                          inputs=0, outputs=len(rhs.where), name="loop", dt=0)
     T = np.linspace(0.0, stop, int(round(stop / output_interval)) + 1)

@@ -77,11 +77,11 @@ def _positions(rhs, times, states) -> np.ndarray:
 
 
 def peer_rhs(system):
-    """The peers' right-hand side: :class:`benchmarks.peers.LoopRHS` (every block's generated
-    functions in evaluation order, only the connected outputs, Python floats), recording the
-    tracked point. Built once, outside the timed runs, like a peer's own model set-up."""
-    from .peers import LoopRHS
-    return LoopRHS(system, [POSITION])
+    """The peers' right-hand side: :class:`benchmarks.peers.FusedRHS` (one generated
+    straight-line function of the whole loop, Python floats), recording the tracked point.
+    Built once, outside the timed runs, like a peer's own model set-up."""
+    from .peers import FusedRHS
+    return FusedRHS(system, [POSITION])
 
 
 def saturation_events(system, rhs):

@@ -115,7 +115,8 @@ def fused_stage_source(engine, p, needed=None, rates=True) -> tuple[str, dict] |
     return "\n".join(lines) + "\n", env
 
 
-def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict] | None:
+def fused_rk4_source(engine, p, needed=None, buffered=False,
+                     rates=False) -> tuple[str, dict] | None:
     """(source of ``make(comps) -> step(t, X, h)``, the names it needs): one whole RK4 step
     of h [s] from (t, X) of the MonolithicEngine ``engine`` with its bound Pass ``p``,
     returning the new state vector (a list), every block's generated functions inlined
@@ -132,7 +133,10 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
     ``buffered``: the first stage's outputs are read from the components' buffers, for a
     step whose (t, X) is where the output pass before it left them (the run's step after
     its output point: the same functions at the same time, states and inputs, so the same
-    values), the C engine's first stage reused from the output refresh."""
+    values), the C engine's first stage reused from the output refresh.
+
+    ``rates``: ``rates(t, X) -> dX/dt`` instead (a list): the first stage alone, the whole
+    system's right-hand side as one straight-line function (the benchmarks' fused peer)."""
     from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
 
     comps = list(engine.components.values())
@@ -144,7 +148,7 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
     env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
     lines = ["def make(comps):"]
     lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
-    lines.append("    def step(t, X, h):")
+    lines.append("    def step(t, X):" if rates else "    def step(t, X, h):")
     body = [f"[{', '.join(f'X{j}' for j in range(n))}] = X" if n else "pass"]
     params, fixed = {}, {}  # per component: the names of its parameters, of its inputs' values
     connected = {(c.name, b) for c in comps for _, s, d, _ in engine.incoming(c.name)
@@ -158,7 +162,8 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
                          for b in range(len(c.u))]
         if any(fixed[c.name]):  # inputs nothing drives: constant over the run
             body.append(f"[{', '.join(v or '_' for v in fixed[c.name])}] = c{i}.u")
-    body.append(f"h2 = {HALF}")
+    if not rates:
+        body.append(f"h2 = {HALF}")
     taken = {"t", "X", "h", "h2", "h6"}
     port_of = {c.name: {i: name for name, sl in c.output_slices.items()
                         for i in range(sl.start, sl.stop)} for c in comps}
@@ -169,7 +174,7 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
         return f"_{what}{counter[0]}"
 
     slopes: dict = {}  # (stage, state element) -> its value's name or literal
-    for k, (time, state) in enumerate(STAGES, start=1):
+    for k, (time, state) in enumerate(STAGES[:1] if rates else STAGES, start=1):
         tz = {"t": "t", "t + h2": "_th2", "t + h": "_th"}[time]
         if tz != "t" and f"{tz} = {time}" not in body:
             body.append(f"{tz} = {time}")
@@ -234,10 +239,13 @@ def fused_rk4_source(engine, p, needed=None, buffered=False) -> tuple[str, dict]
             body += done.lines
             for j, value in zip(range(sl.start, sl.stop), done.results):
                 slopes[(k, j)] = value
-    body.append(f"h6 = {SIXTH}")
-    update = [element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)] for m in range(1, 5)}})
-              for j in range(n)]
-    body.append(f"return [{', '.join(update)}]")
+    if rates:
+        body.append(f"return [{', '.join(slopes[(1, j)] for j in range(n))}]")
+    else:
+        body.append(f"h6 = {SIXTH}")
+        update = [element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)]
+                                                    for m in range(1, 5)}}) for j in range(n)]
+        body.append(f"return [{', '.join(update)}]")
     # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
     # functions of time alone at t + h/2) computed once
     lines += ["        " + line for statement in reuse_names(simplify(body, keep=set()), set())
@@ -264,14 +272,15 @@ def _compiled(engine, key, make: Callable, what: str):
     return known[key]
 
 
-def fused_rk4(engine, p, needed=None, key=None, buffered=False):
+def fused_rk4(engine, p, needed=None, key=None, buffered=False, rates=False):
     """``step(t, X, h) -> X`` (one RK4 step, a list) of the run's Pass ``p``
     (:func:`fused_rk4_source`); it raises where the reference path must run the step again
     (an exception, ``Fallback``). None if the step cannot be printed. ``key``: what
     identifies ``p`` among the plan's passes (its read set; None: not shared); ``buffered``:
-    its first stage's outputs read from the buffers (:func:`fused_rk4_source`)."""
-    if key is None:
-        found = fused_rk4_source(engine, p, needed, buffered)
+    its first stage's outputs read from the buffers; ``rates``: ``rates(t, X) -> dX/dt``
+    instead (:func:`fused_rk4_source`; not shared)."""
+    if key is None or rates:
+        found = fused_rk4_source(engine, p, needed, buffered, rates)
         found = None if found is None else (compile(found[0], "<RK4 step>", "exec"), *found)
     else:
         found = _compiled(engine, ("rk4", key, needed, buffered),

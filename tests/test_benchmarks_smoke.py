@@ -75,21 +75,24 @@ def test_cosim_step_benchmark_runs_and_its_paths_agree(capsys):
 
 
 def test_the_fused_nlsys_peer_evaluates_the_per_block_right_hand_side():
-    """LoopRHS (one update function, connected outputs only) gives PlainRHS's derivatives and
-    the recorded outputs at states along a run of the loop."""
+    """LoopRHS (one update function, connected outputs only) and FusedRHS (one generated
+    straight-line function) give PlainRHS's derivatives, and LoopRHS the recorded outputs, at
+    states along a run of the loop."""
     import numpy as np
 
     from benchmarks.loop import RECORD
-    from benchmarks.peers import LoopRHS, PlainRHS
+    from benchmarks.peers import FusedRHS, LoopRHS, PlainRHS
     from cosim.duct.scenarios import duct_cleaning
     system = duct_cleaning("reproduction")
     lean, plain = LoopRHS(system, RECORD), PlainRHS(system)
+    fused = FusedRHS(system, RECORD)  # one generated function, its own state order inside
     states = [f"{nd.name}.{s}" for nd in lean.nodes for s in nd.comp.state_names]
     run = system.simulate(0.0, 3.0, 1e-3, 0.5, states)  # in the right-hand side's order
     assert len(run) == 7 and len(states) == len(lean.x0)
     for row in run:
         t, X = float(row["time"]), np.array([row[n] for n in states])
         np.testing.assert_allclose(lean(t, X), plain(t, X), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fused(t, X), plain(t, X), rtol=1e-12, atol=1e-12)
         ys, _ = plain.outputs(t, X)
         assert lean.recorded(t, X) == pytest.approx([ys[i][j] for i, j in lean.where],
                                                      rel=1e-12, abs=1e-12)
