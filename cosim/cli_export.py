@@ -43,6 +43,16 @@ def add_parser(subparsers):
     p.add_argument("--outputs", nargs="*", default=None, metavar="COMP.PORT",
                    help="outputs to expose (default: the loop's recorded signals, or all "
                         "outputs of a block); the others stay readable as locals")
+    p.add_argument("--events", choices=("land",), default=None,
+                   help="land the co-simulation steps on the blocks' time events (the brush's "
+                        "contact changes); default: fixed steps")
+    p.add_argument("--solver", choices=("rk4", "dopri5"), default="rk4",
+                   help="doStep's integrator: fixed-step RK4 at --step (default) or "
+                        "Dormand-Prince 5(4) with error control (--rtol, --atol)")
+    p.add_argument("--rtol", type=positive_float, default=None,
+                   help="relative tolerance of --solver dopri5 (default 1e-6)")
+    p.add_argument("--atol", type=positive_float, default=None,
+                   help="absolute tolerance of --solver dopri5 (default 1e-9)")
     p.add_argument("--model-exchange", action="store_true",
                    help="also provide the model-exchange interface")
     p.add_argument("--platform", default=None, metavar="P,P,...",
@@ -110,9 +120,16 @@ def run(args) -> int:
 
     from fmu.build import BuildError
     from fmu.export import export
+    from fmu.stepping import check_solver, describe
     if not str(args.out).lower().endswith(".fmu"):  # before any build
         print(f"cosim export: --out {args.out!r} must end in .fmu", file=sys.stderr)
         return 2
+    tolerances = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    if tolerances and args.solver != "dopri5":  # before any build
+        print(f"cosim export: --{' and --'.join(tolerances)} need --solver dopri5",
+              file=sys.stderr)
+        return 2
+    solver = {"method": args.solver, **tolerances}
     loop = duct_cleaning(args.preset, motor_lag=args.motor_lag)
     if args.system == "duct-cleaning":
         target = loop
@@ -130,12 +147,14 @@ def run(args) -> int:
                           exposed_inputs=args.inputs, exposed_outputs=outputs, step=args.step,
                           stop_time=stop, binary=not args.sources_only,
                           model_exchange=args.model_exchange,
-                          platforms=args.platform.split(",") if args.platform else None)
+                          platforms=args.platform.split(",") if args.platform else None,
+                          events=args.events, solver=solver)
     except BuildError as err:
         print(f"cosim export: {err}", file=sys.stderr)
         return 2
     kind = "co-simulation and model exchange" if args.model_exchange else "co-simulation"
-    print(f"wrote {path} (FMI {args.fmi_version}.0 {kind}, "
+    how = describe(args.events, check_solver(args.system, solver), args.step)
+    print(f"wrote {path} (FMI {args.fmi_version}.0 {kind}, doStep by {how}, "
           f"{'sources only' if args.sources_only else 'sources and binary'}"
           f"{' for ' + args.platform if args.platform and not args.sources_only else ''})")
     return 0

@@ -40,7 +40,7 @@ from cosim.results import (NonFiniteError, ResultWriter, SimulationError, add_st
                            recorded_variables)
 from cosim.progress import watch as progress_watch
 
-from . import build, nesting
+from . import build, nesting, stepping
 from .codegen import ARRAY_CODE, FusedModel
 from .csource import ExportError
 
@@ -282,15 +282,11 @@ class CompiledEngine(Engine):
     communication grid; with ``events='land'`` it restarts at each time event."""
 
     name = "compiled"
-    EVENTS = (None, "land")
-    SOLVER_DEFAULTS = {"method": "rk4", "rtol": 1e-6, "atol": 1e-9}
 
     def __init__(self, system, substeps=None, compiler=None, lean=True, events=None,
                  solver=None, **kwargs):
-        if events not in self.EVENTS:
-            raise ValueError(f"{system.name}: events must be None or 'land' (steps landing on "
-                             f"the blocks' time events), got {events!r}")
-        self.solver = self._solver(system.name, solver)
+        stepping.check_events(system.name, events)
+        self.solver = stepping.check_solver(system.name, solver)
         if kwargs.get("algebraic_loops") == "iterate":
             raise ValueError(f"{system.name}: the compiled engine does not iterate algebraic "
                              f"loops; use engine='monolithic' or engine='cosim'")
@@ -319,26 +315,6 @@ class CompiledEngine(Engine):
         self.lib = self.compiled.lib
         if nested:
             self.substeps = 1  # each native block takes its own substeps (in the generated C)
-
-    @classmethod
-    def _solver(cls, name: str, solver) -> dict:
-        """The solver option checked: {'method', 'rtol', 'atol'}."""
-        if solver is None or isinstance(solver, str):
-            solver = {"method": solver or "rk4"}
-        if not isinstance(solver, dict) or set(solver) - set(cls.SOLVER_DEFAULTS):
-            raise ValueError(f"{name}: solver must be 'rk4', 'dopri5' or a dict with keys "
-                             f"method, rtol, atol; got {solver!r}")
-        out = dict(cls.SOLVER_DEFAULTS, **solver)
-        if out["method"] not in ("rk4", "dopri5"):
-            raise ValueError(f"{name}: solver method must be 'rk4' or 'dopri5', got "
-                             f"{out['method']!r}")
-        for key in ("rtol", "atol"):
-            v = out[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
-                    not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: solver {key} must be a positive number, got {v!r}")
-            out[key] = float(v)
-        return out
 
     def record_plan(self, record):
         """(names, array codes, indices) of the recorded columns, named as the Python engines."""

@@ -25,7 +25,7 @@ from blocks.block import Block
 from blocks.units import BASE_UNITS, parse_unit
 from cosim.system import System
 
-from . import build, nesting
+from . import build, nesting, stepping
 from .codegen import INDEPENDENT, INPUT, OUTPUT, PARAMETER, FusedModel
 from .csource import ExportError, c_string
 
@@ -53,7 +53,8 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
            start_time: float = 0.0, stop_time: float = 1.0, description: Optional[str] = None,
            compiler: Optional[str] = None, binary: bool = True,
            model_exchange: bool = False, qualified_names: bool = True,
-           platforms: Optional[Sequence[str]] = None) -> Path:
+           platforms: Optional[Sequence[str]] = None, events: Optional[str] = None,
+           solver=None) -> Path:
     """Write ``target`` as a co-simulation FMU at ``path`` (a .fmu file) and return the path.
 
     fmi_version: 2 or 3. exposed_inputs/exposed_outputs: see :class:`fmu.codegen.FusedModel`
@@ -70,11 +71,21 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
     ``aarch64-linux`` (:data:`fmu.build.TARGETS`), cross-compiled with Debian's GCC cross
     compilers (BuildError naming the missing one and its package); nested FMUs must carry
     a binary for each.
+    events, solver: how the co-simulation doStep integrates, as the compiled engine's options
+    (:mod:`fmu.stepping`): events='land' splits each step at the blocks' declared time events;
+    solver='dopri5' or {'method': 'dopri5', 'rtol': ..., 'atol': ...} integrates each
+    communication step by Dormand-Prince 5(4) with error control (solver_step then unused).
+    The default (None, 'rk4') is fixed-step RK4 at solver_step. The choice is written in the
+    modelDescription's description and in sources/sk_options.h; the model-exchange interface
+    is not affected (the importer integrates).
     """
     if fmi_version not in (2, 3):
         raise ExportError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     if not stop_time > start_time:
         raise ExportError(f"stop time {stop_time} s must be after start time {start_time} s")
+    name = getattr(target, "name", "the target")
+    stepping.check_events(name, events)
+    solver = stepping.check_solver(name, solver)
     targets = _targets(platforms, binary)
     if not qualified_names and isinstance(target, System) and len(target.components) != 1:
         raise ExportError(f"{target.name}: qualified_names=False needs a single block; this "
@@ -82,9 +93,14 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
                           f"would share names")
     model = FusedModel(target, exposed_inputs, exposed_outputs, step, model_exchange,
                        qualified_names=qualified_names)
+    if model.nested and (events is not None or solver["method"] != "rk4"):
+        raise ExportError(f"{model.name}: events={events!r}, solver {solver['method']!r}: these "
+                          f"need a model of native blocks only; it nests FMUs "
+                          f"({', '.join(model.nested)})")
     ident = model_identifier(model.name)
     generated = model.sources()
-    token = _guid(model, generated, fmi_version)
+    options = stepping.c_header(events, solver)
+    token = _guid(model, generated, fmi_version, options)
     path = Path(path)
     if path.suffix != ".fmu":
         raise ExportError(f"FMU path {path} must end in .fmu")
@@ -95,6 +111,7 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
         for name, text in generated.items():
             (src / name).write_text(text)
         (src / "sk_guid.h").write_text(f"#define SK_GUID {c_string(token)}\n")
+        (src / "sk_options.h").write_text(options)
         for name in RUNTIME_FILES[fmi_version]:
             shutil.copy(build.RUNTIME_DIR / name, src / name)
         for name in HEADERS[fmi_version]:
@@ -111,7 +128,7 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
             c_files.append(nesting.NEST_SOURCE)
             nesting.extract(model, root / "resources", targets)
         xml = model_description(model, fmi_version, ident, token, c_files, start_time,
-                                stop_time, description)
+                                stop_time, description, events, solver)
         (root / "modelDescription.xml").write_bytes(xml)
         if fmi_version == 3:
             (src / "buildDescription.xml").write_bytes(build_description(ident, c_files))
@@ -156,8 +173,9 @@ def _targets(platforms, binary: bool) -> list:
     return targets
 
 
-def _guid(model: FusedModel, generated: dict, fmi_version: int) -> str:
+def _guid(model: FusedModel, generated: dict, fmi_version: int, options: str) -> str:
     h = hashlib.sha256(f"fmi{fmi_version}".encode())
+    h.update(options.encode())
     for name in sorted(generated):
         h.update(generated[name].encode())
     for name in RUNTIME_FILES[fmi_version] + (NEST_FILES if model.nested else ()):
@@ -187,11 +205,17 @@ def _unit_element(parent, text: str):
 
 def model_description(model: FusedModel, fmi_version: int, ident: str, token: str,
                       c_files: Sequence[str], start_time: float, stop_time: float,
-                      description: Optional[str] = None) -> bytes:
-    """modelDescription.xml of ``model`` for FMI 2.0 or 3.0 co-simulation."""
+                      description: Optional[str] = None, events: Optional[str] = None,
+                      solver: Optional[dict] = None) -> bytes:
+    """modelDescription.xml of ``model`` for FMI 2.0 or 3.0 co-simulation; ``events`` and
+    ``solver`` (:mod:`fmu.stepping`) say how its doStep integrates."""
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    solver = stepping.check_solver(model.name, solver)
+    fixed_rk4 = events is None and solver["method"] == "rk4"
+    how = "fixed-step RK4" if fixed_rk4 else \
+        "co-simulation steps by " + stepping.describe(events, solver, model.step)
     text = description or (f"{model.name}: {', '.join(f'{n} ({type(l.block).__name__})' for n, l in model.layouts.items())}; "
-                           f"generated C from the blocks' symbolic equations, fixed-step RK4")
+                           f"generated C from the blocks' symbolic equations, {how}")
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0" if fmi_version == 2 else "3.0", "modelName": model.name,
         ("guid" if fmi_version == 2 else "instantiationToken"): token,
@@ -235,7 +259,8 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
             "canSerializeFMUState": able, "providesDirectionalDerivatives": able,
             "canHandleVariableCommunicationStepSize": "true", "hasEventMode": "false",
             "providesIntermediateUpdate": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
-            "fixedInternalStepSize": _num(model.step)})
+            # steps landing on events or chosen by error control are not of a fixed size
+            **({"fixedInternalStepSize": _num(model.step)} if fixed_rk4 else {})})
     units = _units(model)
     if units:
         ud = ET.SubElement(root, "UnitDefinitions")

@@ -9,6 +9,11 @@
 #include "fmi2Functions.h"
 #include "sk_runtime.h"
 #include "sk_guid.h"
+#include "sk_options.h" /* how doStep integrates, chosen at export (fmu.stepping) */
+
+/* doStep's stepping rule: SK_OPT_LAND, land on the blocks' time events; SK_OPT_DOPRI5,
+   Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step) */
+static const SkStepping stepping = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
 
 /* states of the FMI 2.0 co-simulation state machine (spec section 4.2.4) */
 /* S_EVENT and S_CONT: model exchange event and continuous-time modes (section 3.2.1) */
@@ -480,9 +485,11 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
               "the FMU's time %.17g s", t, c->m.time);
         return fmi2Error;
     }
-    status = sk_substeps(&c->m, t, h, &n);
+    /* DOPRI5 chooses its own steps (solver_step and max_substeps do not apply) */
+    n = 1;
+    status = stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
     if (status == SK_OK)
-        status = sk_advance(&c->m, t, h, n, t + h);
+        status = sk_step(&c->m, &stepping, t, h, n, t + h, SK_LEAN_STAGES);
     return from_runtime(c, status, "fmi2DoStep");
 }
 

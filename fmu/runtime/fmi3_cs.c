@@ -12,6 +12,11 @@
 #include "fmi3Functions.h"
 #include "sk_runtime.h"
 #include "sk_guid.h"
+#include "sk_options.h" /* how doStep integrates, chosen at export (fmu.stepping) */
+
+/* doStep's stepping rule: SK_OPT_LAND, land on the blocks' time events; SK_OPT_DOPRI5,
+   Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step) */
+static const SkStepping stepping = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
 
 /* S_EVENT, S_CONT: model exchange event and continuous-time modes */
 enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16,
@@ -853,9 +858,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
               "the FMU's time %.17g s", t, c->m.time);
         return fmi3Error;
     }
-    status = sk_substeps(&c->m, t, h, &n);
+    /* DOPRI5 chooses its own steps (solver_step and max_substeps do not apply) */
+    n = 1;
+    status = stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
     if (status == SK_OK)
-        status = sk_advance(&c->m, t, h, n, t + h);
+        status = sk_step(&c->m, &stepping, t, h, n, t + h, SK_LEAN_STAGES);
     result = from_runtime(c, status, "fmi3DoStep");
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;

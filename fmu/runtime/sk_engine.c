@@ -180,77 +180,6 @@ static double tick_time(sk_tick tick, sk_tick D)
     return tick < 0 ? -value : value;
 }
 
-/* One macro step from t over h (`substeps` RK4 substeps) ending at t_end, split at the
-   blocks' declared time events (sk_next_event) so that no RK4 stage sees both sides of a
-   switch: a piece ends `gap` before each event te, one short RK4 step crosses
-   [te - gap, te + gap] (its stages may see either side: it moves the states by O(gap)), and
-   the next piece starts at te + gap. Comparisons of time made in floating point round to
-   either side of te itself, hence the gap, well above the rounding of t (1e-12 s plus 256
-   ulps of t_end). *te_cache: the next event after the last lookup (valid while it lies
-   ahead of t - gap: events depend on time and fixed parameters only). `mode` as
-   sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
-   leave the outputs stale. */
-/* how a run integrates: fixed-step RK4 (`substeps` per macro step) or Dormand-Prince 5(4)
-   with error control (rtol, atol; h_next: the step to try next, carried across calls) */
-typedef struct {
-    int dopri5;
-    double rtol, atol, h_next;
-} Solver;
-
-#if SK_NFMU == 0
-/* [a, b] by the run's solver; n: RK4 substeps */
-static int integrate(SkModel *m, Solver *s, double a, double b, int n, int mode)
-{
-    if (s->dopri5)
-        return sk_dopri5(m, a, b, s->rtol, s->atol, &s->h_next, mode);
-    return sk_advance_mode(m, a, b - a, n, b, mode);
-}
-
-static int bad_event(SkModel *m, double t, double te)
-{
-    snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
-             "s, not after it (eq.next_event must be strictly after the time it is asked at)",
-             t, te);
-    return SK_ERROR;
-}
-
-static int advance_landing(SkModel *m, Solver *solver, double t, double h, int substeps,
-                           double t_end, int mode, double *te_cache)
-{
-    const double gap = 1e-12 + 256.0 * DBL_EPSILON * fabs(t_end);
-    double cur = t;
-    int status;
-    while (1) {
-        double te, end;
-        int n;
-        if (!(*te_cache > cur - gap)) { /* the cached event is behind: the next one */
-            double after = cur - gap;
-            *te_cache = sk_next_event(after, m->P);
-            if (!(*te_cache > after)) /* NaN, or not after: a wrong declaration */
-                return bad_event(m, after, *te_cache);
-        }
-        te = *te_cache;
-        if (te - gap >= t_end) { /* no event in reach: the rest of the step in one piece */
-            n = (int)ceil(substeps * ((t_end - cur) / h) - 1e-9);
-            return integrate(m, solver, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
-        }
-        end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
-        if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
-            *te_cache = sk_next_event(te, m->P);
-            if (!(*te_cache > te))
-                return bad_event(m, te, *te_cache);
-            continue;
-        }
-        n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
-        status = integrate(m, solver, cur, end, n < 1 ? 1 : n,
-                           end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
-        if (status != SK_OK || end == t_end)
-            return status;
-        cur = end;
-    }
-}
-#endif
-
 /* Run `n_steps` macro steps from the start tick: each `step` ticks long but the last, which
    ends at the stop tick (ticks[0..7]: start, stop, step, D, each as low and high 64-bit
    words). Outputs at the start, every `output_every` steps and at the stop. P and the fixed
@@ -261,8 +190,9 @@ static int advance_landing(SkModel *m, Solver *solver, double t, double h, int s
    states and recorded values bit for bit; an output that feeds no derivative is checked for
    non-finite values at the output points); 0: the whole stage at every RK4 stage and every
    step (the reference the tests compare with). `land` nonzero: the steps are split at the
-   blocks' time events (advance_landing). `dopri5` nonzero: each macro step is integrated by
-   Dormand-Prince 5(4) with error control (rtol, atol; sk_dopri5) instead of RK4. */
+   blocks' time events. `dopri5` nonzero: each macro step is integrated by
+   Dormand-Prince 5(4) with error control (rtol, atol; sk_dopri5) instead of RK4. Each
+   step goes through sk_step (sk_runtime.c), as the exported FMUs' doStep. */
 /* `flush` (may be NULL): called with the number of rows in `out` when it is full; it takes
    them (a streaming writer: cosim.results.ResultWriter) and returns 0, and recording starts
    again at the top of `out`; nonzero stops the run (SK_ERROR). Without it a full buffer is
@@ -280,8 +210,8 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         D = tick_of(ticks + 6);
     const double h_full = tick_time(step, D);
     sk_tick tick = start;
-    double t = tick_time(start, D), t_next, te_cache = -HUGE_VAL;
-    Solver solver;
+    double t = tick_time(start, D), t_next;
+    SkStepping stepping;
     long long k;
     int status;
     *rows = 0;
@@ -296,10 +226,11 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
                  "steps, %lld steps", substeps, output_every, n_steps);
         return SK_ERROR;
     }
-    solver.dopri5 = dopri5;
-    solver.rtol = rtol;
-    solver.atol = atol;
-    solver.h_next = 0.0;
+    stepping.land = land;
+    stepping.dopri5 = dopri5;
+    stepping.rtol = rtol;
+    stepping.atol = atol;
+    sk_stepping_reset(m);
     sk_start(m->P, m->X, m->U);
 #if SK_NFMU > 0
     status = sk_nest_begin(m, t); /* start values, setupExperiment, initialization mode */
@@ -319,17 +250,8 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         *fail_step_time = t;
         const double h = last ? tick_time(next - tick, D) : h_full;
         const int mode = !lean ? 0 : output ? SK_LEAN_STAGES : SK_LEAN_STAGES | SK_STATES_ONLY;
-#if SK_NFMU == 0
-        if (land)
-            status = advance_landing(m, &solver, t, h, substeps, t_next, mode, &te_cache);
-        else if (dopri5)
-            status = sk_dopri5(m, t, t_next, rtol, atol, &solver.h_next, mode);
-        else
-#else
-        (void)land; (void)te_cache; /* the Python side refuses land and dopri5 with nested */
-        (void)solver;               /* FMUs */
-#endif
-            status = sk_advance_mode(m, t, h, substeps, t_next, mode);
+        /* the Python side refuses land and dopri5 with nested FMUs */
+        status = sk_step(m, &stepping, t, h, substeps, t_next, mode);
         if (status != SK_OK)
             return status;
         if (output) {

@@ -44,6 +44,13 @@ void sk_init(SkModel *m, double start_time)
 #endif
     m->running = 0;
     m->dirty = 1;
+    sk_stepping_reset(m);
+}
+
+void sk_stepping_reset(SkModel *m)
+{
+    m->h_next = 0.0;
+    m->te_next = -HUGE_VAL;
 }
 
 int sk_reset(SkModel *m)
@@ -198,13 +205,20 @@ int sk_derivatives(SkModel *m)
    accumulated), each time rounded to eps |t|: the ratio is off by about eps |t| /
    solver_step (4e-10 at t = 1e4 s with solver_step = 1 ms), which must not turn one substep
    into two. The bound max_substeps is checked before any work starts. */
-int sk_substeps(SkModel *m, double t, double h, int *n)
+int sk_check_step(SkModel *m, double h)
 {
-    double step = m->P[SK_P_STEP], limit = m->P[SK_P_MAX_SUBSTEPS], ratio, nearest, count;
     if (!(h >= 0.0) || !isfinite(h)) {
         snprintf(m->msg, sizeof m->msg, "communication step %g s must be finite and >= 0", h);
         return SK_ERROR;
     }
+    return SK_OK;
+}
+
+int sk_substeps(SkModel *m, double t, double h, int *n)
+{
+    double step = m->P[SK_P_STEP], limit = m->P[SK_P_MAX_SUBSTEPS], ratio, nearest, count;
+    if (sk_check_step(m, h) != SK_OK)
+        return SK_ERROR;
     ratio = h / step;
     nearest = floor(ratio + 0.5);
     if (nearest >= 1.0 &&
@@ -233,6 +247,14 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
 {
     (void)mode; /* the held-input steps have no stage to lean */
     return sk_advance(m, t, h, substeps, t_end);
+}
+
+/* no landing or DOPRI5 with nested FMUs (fmu.stepping refuses them): held-input steps */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode)
+{
+    (void)s;
+    return sk_advance_mode(m, t, h, substeps, t_end, mode);
 }
 
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
@@ -421,6 +443,80 @@ int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, doub
     m->time = t_end;
     m->dirty = 1;
     return sk_refresh(m);
+}
+
+/* [a, b] by the run's solver; n: RK4 substeps */
+static int integrate(SkModel *m, const SkStepping *s, double a, double b, int n, int mode)
+{
+    if (s->dopri5)
+        return sk_dopri5(m, a, b, s->rtol, s->atol, &m->h_next, mode);
+    return sk_advance_mode(m, a, b - a, n, b, mode);
+}
+
+static int bad_event(SkModel *m, double t, double te)
+{
+    snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
+             "s, not after it (eq.next_event must be strictly after the time it is asked at)",
+             t, te);
+    return SK_ERROR;
+}
+
+/* One macro step from t over h (`substeps` RK4 substeps) ending at t_end, split at the
+   blocks' declared time events (sk_next_event) so that no stage sees both sides of a
+   switch: a piece ends `gap` before each event te, one short step crosses
+   [te - gap, te + gap] (its stages may see either side: it moves the states by O(gap)), and
+   the next piece starts at te + gap. Comparisons of time made in floating point round to
+   either side of te itself, hence the gap, well above the rounding of t (1e-12 s plus 256
+   ulps of t_end). m->te_next: the next event after the last lookup. `mode` as
+   sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
+   leave the outputs stale. */
+static int advance_landing(SkModel *m, const SkStepping *s, double t, double h, int substeps,
+                           double t_end, int mode)
+{
+    const double gap = 1e-12 + 256.0 * DBL_EPSILON * fabs(t_end);
+    double cur = t;
+    int status;
+    while (1) {
+        double te, end;
+        int n;
+        if (!(m->te_next > cur - gap)) { /* the cached event is behind: the next one */
+            double after = cur - gap;
+            m->te_next = sk_next_event(after, m->P);
+            if (!(m->te_next > after)) /* NaN, or not after: a wrong declaration */
+                return bad_event(m, after, m->te_next);
+        }
+        te = m->te_next;
+        if (te - gap >= t_end) { /* no event in reach: the rest of the step in one piece */
+            n = (int)ceil(substeps * ((t_end - cur) / h) - 1e-9);
+            return integrate(m, s, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
+        }
+        end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
+        if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
+            m->te_next = sk_next_event(te, m->P);
+            if (!(m->te_next > te))
+                return bad_event(m, te, m->te_next);
+            continue;
+        }
+        n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
+        status = integrate(m, s, cur, end, n < 1 ? 1 : n,
+                           end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        if (status != SK_OK || end == t_end)
+            return status;
+        cur = end;
+    }
+}
+
+/* One macro step by the stepping rule `s`, the one home of it: the compiled engine's run
+   loop (sk_engine.c) and the exported FMUs' doStep (fmi2_cs.c, fmi3_cs.c) both step
+   through here. */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode)
+{
+    if (s->land && h > 0.0)
+        return advance_landing(m, s, t, h, substeps, t_end, mode);
+    if (s->dopri5)
+        return sk_dopri5(m, t, t_end, s->rtol, s->atol, &m->h_next, mode);
+    return sk_advance_mode(m, t, h, substeps, t_end, mode); /* h: the caller's, not t_end - t */
 }
 #endif
 

@@ -82,6 +82,11 @@ typedef struct {
     double xs[SK_DIM(SK_NX)];
     /* Dormand-Prince 5(4) work (sk_dopri5): three more stages and the new state */
     double k5[SK_DIM(SK_NX)], k6[SK_DIM(SK_NX)], k7[SK_DIM(SK_NX)], x5[SK_DIM(SK_NX)];
+    /* stepping carried from one macro step to the next (sk_step): the Dormand-Prince step to
+       try next [s] (0: none yet) and the blocks' next time event found last [s] (-HUGE_VAL:
+       none looked up yet; valid while it lies ahead: events depend on time and fixed
+       parameters only) */
+    double h_next, te_next;
     /* failure report */
     int fail_kind, fail_index;
     double fail_time, fail_value;
@@ -137,7 +142,18 @@ int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
 int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
               int mode);
+int sk_check_step(SkModel *m, double h); /* a communication step: finite and >= 0 */
 int sk_substeps(SkModel *m, double t, double h, int *n);
+/* how macro steps are integrated (sk_step): fixed-step RK4 (`substeps` per macro step) or,
+   dopri5 nonzero, Dormand-Prince 5(4) with error control (rtol, atol); land nonzero: split
+   at the blocks' time events (sk_next_event) */
+typedef struct {
+    int land, dopri5;
+    double rtol, atol;
+} SkStepping;
+void sk_stepping_reset(SkModel *m); /* forget h_next and te_next (a new run) */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
 int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params);
 int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unknowns,
