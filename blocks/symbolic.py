@@ -29,3 +29,32 @@ def positive_part(value):
 def select(*cases):
     """Piecewise from (expression, condition) pairs; the last condition may be True."""
     return sp.Piecewise(*cases)
+
+
+_ORDER_RELATIONS = (sp.StrictLessThan, sp.LessThan, sp.StrictGreaterThan, sp.GreaterThan)
+
+
+def switching_functions(exprs, fixed) -> list:
+    """The switching functions of the Piecewise conditions in ``exprs``: for each comparison
+    ``a < b`` (or <=, >, >=) in a condition, g = a - b, whose sign change is where the case
+    changes (a state event: a saturation's onset or end, a ``select`` switching). Comparisons
+    of ``fixed`` symbols only (time and parameters: time events, declared apart, or
+    constants) are left out, and so is a g that is another's or its negative. In the order
+    of ``exprs``, then of SymPy's sort key: the same list for the same expressions."""
+    fixed = set(fixed)
+    out: list = []
+    for e in exprs:
+        for pw in sorted(sp.sympify(e).atoms(sp.Piecewise), key=sp.default_sort_key):
+            for _, cond in pw.args:
+                if cond in (sp.true, sp.false):
+                    continue
+                rels = cond.atoms(*_ORDER_RELATIONS) if not isinstance(
+                    cond, _ORDER_RELATIONS) else {cond}
+                for rel in sorted(rels, key=sp.default_sort_key):
+                    if rel.free_symbols <= fixed:
+                        continue
+                    g = rel.lhs - rel.rhs
+                    if any(sp.expand(g - h) == 0 or sp.expand(g + h) == 0 for h in out):
+                        continue
+                    out.append(g)
+    return out

@@ -34,6 +34,7 @@ from typing import Optional, Sequence, Union
 import sympy as sp
 
 from blocks.block import Block, start_parameter_name
+from blocks.symbolic import switching_functions
 from blocks.units import BASE_UNITS, parse_unit
 from cosim.component import BlockComponent
 from cosim.schedule import AlgebraicLoopError
@@ -495,6 +496,7 @@ class FusedModel:
             f"#define SK_NCD {ncd}",
             f"#define SK_MODEL_EXCHANGE {int(self.model_exchange)}",
             f"#define SK_NK {nk}", f"#define SK_NTF {ntf}",
+            f"#define SK_NG {self.NG}",
             *(nesting.header_lines(self) if self.nested else []),
             "#endif", ""])
 
@@ -525,6 +527,7 @@ class FusedModel:
                 parts.append(_jacobian_code(lay.block).replace("@", f"c{comp_index[cname]}_"))
             parts.append(self._fused(comp_index))
         parts.append(self._next_event(comp_index))
+        parts.append(self._indicators(comp_index))
         parts.append(self._tables())
         return "\n".join(parts)
 
@@ -579,6 +582,38 @@ class FusedModel:
                           "double sk_next_event(double t, const double *P)", "{",
                           "    double te = HUGE_VAL, e;", *calls,
                           "    (void)t; (void)P; (void)e;", "    return te;", "}", ""])
+
+    @cached_property
+    def indicator_offsets(self) -> dict:
+        """Component -> (offset, count) of its event indicators in G: the switching functions
+        of its Piecewise conditions (:func:`blocks.symbolic.switching_functions`); none for a
+        model nesting FMUs (its steps are held-input co-simulation)."""
+        out, k = {}, 0
+        for cname, lay in self.layouts.items():
+            n = 0 if self.nested else len(_indicator_exprs(lay.block))
+            if n:
+                out[cname] = (k, n)
+                k += n
+        return out
+
+    @property
+    def NG(self) -> int:
+        """Number of event indicators (state events: saturations, ``select`` switchings)."""
+        return sum(n for _, n in self.indicator_offsets.values())
+
+    def _indicators(self, comp_index) -> str:
+        """C of ``sk_indicators``: the event indicators at (t, X) into G, from the connected
+        inputs U of the stage at (t, X) (which must have been evaluated)."""
+        L, calls = [], []
+        for cname, (off, _) in self.indicator_offsets.items():
+            lay, prefix = self.layouts[cname], f"c{comp_index[cname]}_"
+            L.append(_indicator_code(lay.block).replace("@", prefix))
+            calls.append(f"    {prefix}indicators(t, X + {lay.x_off}, U + {lay.u_off}, "
+                         f"P + {lay.p_off}, G + {off});")
+        return "\n".join([*L, "/* ---- event indicators ---- */",
+                          "void sk_indicators(double t, const double *X, const double *U, "
+                          "const double *P, double *G)", "{", *calls,
+                          "    (void)t; (void)X; (void)U; (void)P; (void)G;", "}", ""])
 
     @cached_property
     def stage(self) -> tuple[str, int, int]:
@@ -744,6 +779,22 @@ def _next_event_code(block: Block) -> str:
     return kept(_BLOCK_CODE, (block_key(block), "next_event"), lambda: _function(
         "@next_event", [block.equations.next_event], ["*te"], _block_names(block.equations),
         "double t, const double *x, const double *u, const double *p, double *te"))
+
+
+def _indicator_exprs(block: Block) -> list:
+    """One block's event indicators: the switching functions of the Piecewise conditions of
+    its outputs and derivatives that depend on more than time and parameters."""
+    eq = block.equations
+    return kept(_BLOCK_CODE, (block_key(block), "indicator_exprs"), lambda: switching_functions(
+        [*eq.output_exprs, *eq.derivative_exprs], [eq.time, *eq.parameter_symbols]))
+
+
+def _indicator_code(block: Block) -> str:
+    """C of one block's event indicators ('@indicators')."""
+    return kept(_BLOCK_CODE, (block_key(block), "indicators"), lambda: _function(
+        "@indicators", _indicator_exprs(block), [f"g[{i}]" for i in range(
+            len(_indicator_exprs(block)))], _block_names(block.equations),
+        "double t, const double *x, const double *u, const double *p, double *g"))
 
 
 _SECOND = re.compile(r"^s(-?\d+)?$")

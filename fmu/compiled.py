@@ -270,9 +270,11 @@ class CompiledEngine(Engine):
 
     ``events``: None (default), fixed steps whatever the blocks' time events; ``'land'``: each
     step is split at the blocks' declared time events (``eq.next_event``, e.g. the brush's
-    contact changes), so that no RK4 stage straddles a switch (RK4's order is kept across
-    them); one short step of 2e-12 s or so crosses each instant. The output points stay
-    those of the clock.
+    contact changes) and at the state events located in it (a sign change of a switching
+    function of the blocks' Piecewise conditions, e.g. a motor saturation's onset or end:
+    found by regula falsi on the step length, re-integrating from the step's start), so that
+    no RK4 stage straddles a switch (RK4's order is kept across them); one short step of
+    2e-12 s or so crosses each instant. The output points stay those of the clock.
 
     ``solver``: None or ``'rk4'`` (default), fixed-step RK4; ``'dopri5'`` or a dict
     ``{'method': 'dopri5', 'rtol': 1e-6, 'atol': 1e-9}`` (these defaults): each macro step

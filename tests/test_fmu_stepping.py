@@ -230,3 +230,19 @@ def test_cli_export_options(tmp_path, capsys):
     code, _, err = run_cli(capsys, "export", "brush", "--out", out, "--atol", "1e-8",
                            "--no-progress")
     assert code == 2 and "--atol need --solver dopri5" in err
+
+
+def test_landing_fmu_locates_state_events(tmp_path):
+    # the saturated loop of tests/test_state_events.py: the FMU's doStep locates the
+    # saturation's end as the compiled engine does, fourth order on the exact solution
+    from test_state_events import exact as saturated_exact, saturated_loop
+    system = saturated_loop()
+    path = export(system, tmp_path / "sat.fmu", fmi_version=3, step=0.05, stop_time=4.0,
+                  events="land")
+    errors = []
+    for h in (0.05, 0.025):
+        r = run_fmu(path, 4.0, h, ["p.y"], start_values={"solver_step": h})
+        ref = system.simulate(0.0, 4.0, h, engine="compiled", events="land", record=["p.y"])
+        assert np.max(np.abs(r["p.y"] - ref["p.y"])) < 1e-12
+        errors.append(float(np.max(np.abs(r["p.y"] - saturated_exact(r["time"])))))
+    assert 14 < errors[0] / errors[1] < 18, errors

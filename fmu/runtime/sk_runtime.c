@@ -51,6 +51,8 @@ void sk_stepping_reset(SkModel *m)
 {
     m->h_next = 0.0;
     m->te_next = -HUGE_VAL;
+    m->g_time = NAN;
+    m->n_state_events = 0;
 }
 
 int sk_reset(SkModel *m)
@@ -453,6 +455,144 @@ static int integrate(SkModel *m, const SkStepping *s, double a, double b, int n,
     return sk_advance_mode(m, a, b - a, n, b, mode);
 }
 
+#if SK_NG > 0
+/* at most this many state events located in one piece between time events; the rest of it
+   is integrated without (an indicator chattering on its boundary would else take steps of
+   the location's width) */
+#define SK_MAX_STATE_EVENTS 64
+
+/* the indicators at (t, X) into g: the whole stage there unless it is current (U, Y and DX
+   at (t, X); the outputs are then current too) */
+static int indicators_at(SkModel *m, double t, double *g)
+{
+    if (!(m->time == t && m->dirty == 0)) {
+        int status = stage(m, t, m->X, m->DX);
+        if (status != SK_OK)
+            return status;
+        m->time = t;
+        m->dirty = 0;
+    }
+    sk_indicators(t, m->X, m->U, m->P, g);
+    return SK_OK;
+}
+
+/* 1 if an indicator has another sign in b than in a (0 counts as negative) */
+static int crossed(const double *a, const double *b)
+{
+    int i;
+    for (i = 0; i < SK_NG; i++)
+        if ((a[i] > 0.0) != (b[i] > 0.0))
+            return 1;
+    return 0;
+}
+
+/* [a, b] by the run's solver (n RK4 substeps), its state events located and landed on: if
+   an indicator changed sign over the piece, the earliest crossing is bracketed by the
+   Illinois variant of regula falsi on the step length, each trial re-integrated from a,
+   until the bracket [lo, hi] is within the width w of the time events' crossing; then the
+   states at lo (a smooth piece), one short RK4 step across [lo, hi] and the rest of the
+   piece from hi as a new piece. An indicator that crosses and returns within one piece is
+   not seen. */
+static int integrate_locating(SkModel *m, const SkStepping *s, double a, double b, int n,
+                              int mode)
+{
+    const double w = 1e-12 + 256.0 * DBL_EPSILON * fabs(b);
+    const double density = n / (b - a); /* RK4 substeps per second of the piece */
+    const size_t nx = sizeof(double) * SK_DIM(SK_NX), ng = sizeof(double) * SK_NG;
+    int events = 0, status;
+    while (1) {
+        double L = b - a, lo = 0.0, hi = L, flo = 1.0, fhi = 1.0, h0, hlo;
+        int it, side = 0, have_lo = 0;
+        if (!(m->g_time == a && m->dirty != 1)) { /* dirty 1: an input or state was set */
+            status = indicators_at(m, a, m->G);
+            if (status != SK_OK)
+                return status;
+            m->g_time = a;
+        }
+        memcpy(m->ev_g0, m->G, ng);
+        memcpy(m->ev_x0, m->X, nx);
+        memcpy(m->ev_dx0, m->DX, nx);
+        h0 = hlo = m->h_next;
+        status = integrate(m, s, a, b, n, mode);
+        if (status != SK_OK)
+            return status;
+        status = indicators_at(m, b, m->G);
+        if (status != SK_OK)
+            return status;
+        m->g_time = b;
+        if (!crossed(m->ev_g0, m->G) || events >= SK_MAX_STATE_EVENTS || !(L > 4.0 * w))
+            return SK_OK;
+        memcpy(m->ev_glo, m->ev_g0, ng);
+        memcpy(m->ev_ghi, m->G, ng);
+        for (it = 0; it < 200 && hi - lo > w; it++) {
+            double tau = -1.0;
+            int i, nt;
+            for (i = 0; i < SK_NG; i++) { /* the earliest crossing by the secants */
+                double gl = flo * m->ev_glo[i], gh = fhi * m->ev_ghi[i];
+                if ((m->ev_glo[i] > 0.0) != (m->ev_ghi[i] > 0.0) && gl != gh) {
+                    double c = lo + (hi - lo) * (gl / (gl - gh));
+                    if (tau < 0.0 || c < tau)
+                        tau = c;
+                }
+            }
+            if (!(tau > lo + 0.25 * w && tau < hi - 0.25 * w))
+                tau = 0.5 * (lo + hi); /* no secant inside: bisect */
+            memcpy(m->X, m->ev_x0, nx); /* a trial from a over tau */
+            memcpy(m->DX, m->ev_dx0, nx);
+            m->time = a;
+            m->dirty = SK_DIRTY_OUTPUTS;
+            m->h_next = h0;
+            nt = (int)ceil(density * tau - 1e-9);
+            status = integrate(m, s, a, a + tau, nt < 1 ? 1 : nt,
+                               (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+            if (status == SK_OK)
+                status = indicators_at(m, a + tau, m->ev_gt);
+            if (status != SK_OK)
+                return status;
+            if (crossed(m->ev_g0, m->ev_gt)) { /* the crossing is before a + tau */
+                hi = tau;
+                memcpy(m->ev_ghi, m->ev_gt, ng);
+                fhi = 1.0;
+                if (side == 1) flo *= 0.5; /* Illinois: the end kept twice counts half */
+                side = 1;
+            } else {
+                lo = tau;
+                memcpy(m->ev_glo, m->ev_gt, ng);
+                memcpy(m->ev_xlo, m->X, nx);
+                memcpy(m->ev_dxlo, m->DX, nx);
+                hlo = m->h_next;
+                have_lo = 1;
+                flo = 1.0;
+                if (side == -1) fhi *= 0.5;
+                side = -1;
+            }
+        }
+        /* land: the states at a + lo, one short RK4 step across the crossing */
+        memcpy(m->X, have_lo ? m->ev_xlo : m->ev_x0, nx);
+        memcpy(m->DX, have_lo ? m->ev_dxlo : m->ev_dx0, nx);
+        m->time = a + lo;
+        m->dirty = SK_DIRTY_OUTPUTS;
+        m->h_next = hlo;
+        status = sk_advance_mode(m, a + lo, hi - lo, 1, a + hi,
+                                 (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        if (status != SK_OK)
+            return status;
+        events++;
+        m->n_state_events++;
+        a += hi;
+        n = (int)ceil(density * (b - a) - 1e-9);
+        if (n < 1)
+            n = 1;
+    }
+}
+#else
+static int integrate_locating(SkModel *m, const SkStepping *s, double a, double b, int n,
+                              int mode)
+{
+    return integrate(m, s, a, b, n, mode);
+}
+#endif
+
 static int bad_event(SkModel *m, double t, double te)
 {
     snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
@@ -488,7 +628,7 @@ static int advance_landing(SkModel *m, const SkStepping *s, double t, double h, 
         te = m->te_next;
         if (te - gap >= t_end) { /* no event in reach: the rest of the step in one piece */
             n = (int)ceil(substeps * ((t_end - cur) / h) - 1e-9);
-            return integrate(m, s, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
+            return integrate_locating(m, s, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
         }
         end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
         if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
@@ -498,7 +638,7 @@ static int advance_landing(SkModel *m, const SkStepping *s, double t, double h, 
             continue;
         }
         n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
-        status = integrate(m, s, cur, end, n < 1 ? 1 : n,
+        status = integrate_locating(m, s, cur, end, n < 1 ? 1 : n,
                            end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
         if (status != SK_OK || end == t_end)
             return status;

@@ -27,6 +27,11 @@ static inline int sk_same(double a, double b)
 #define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
 #define SK_NESTED 3         /* a nested FMU returned Discard/Error/Fatal: m->msg names it */
 
+/* number of event indicators (sk_indicators); 0 unless sk_model.h says */
+#ifndef SK_NG
+#define SK_NG 0
+#endif
+
 /* number of external FMUs nested in the model (sk_nest.c); 0 unless sk_model.h says */
 #ifndef SK_NFMU
 #define SK_NFMU 0
@@ -87,6 +92,15 @@ typedef struct {
        none looked up yet; valid while it lies ahead: events depend on time and fixed
        parameters only) */
     double h_next, te_next;
+    /* state events (sk_step with land): the indicators at g_time (NaN: none), and the work of
+       locating a crossing (the states, derivatives and indicators at the piece's start, at
+       the bracket's low end, at its high end and at a trial) */
+    double G[SK_DIM(SK_NG)], g_time;
+    double ev_x0[SK_DIM(SK_NX)], ev_dx0[SK_DIM(SK_NX)], ev_xlo[SK_DIM(SK_NX)],
+        ev_dxlo[SK_DIM(SK_NX)];
+    double ev_g0[SK_DIM(SK_NG)], ev_glo[SK_DIM(SK_NG)], ev_ghi[SK_DIM(SK_NG)],
+        ev_gt[SK_DIM(SK_NG)];
+    int n_state_events;          /* located so far in this run (for reports) */
     /* failure report */
     int fail_kind, fail_index;
     double fail_time, fail_value;
@@ -121,6 +135,9 @@ void sk_derivatives_only(double t, const double *X, const double *U, const doubl
 void sk_start(const double *P, double *X, double *U);
 /* the earliest time event of the blocks strictly after t [s], HUGE_VAL if none */
 double sk_next_event(double t, const double *P);
+/* the SK_NG event indicators at (t, X) into G (state events: the switching functions of the
+   blocks' Piecewise conditions); U: the connected inputs of the stage at (t, X) */
+void sk_indicators(double t, const double *X, const double *U, const double *P, double *G);
 void sk_directional(double t, const double *X, double *U, const double *P, const double *Y,
                     const double *dX, double *dU, double *dY, double *C, double *D);
 extern const double sk_p_default[SK_DIM(SK_NP)], sk_p_min[SK_DIM(SK_NP)], sk_p_max[SK_DIM(SK_NP)];
@@ -151,7 +168,7 @@ typedef struct {
     int land, dopri5;
     double rtol, atol;
 } SkStepping;
-void sk_stepping_reset(SkModel *m); /* forget h_next and te_next (a new run) */
+void sk_stepping_reset(SkModel *m); /* forget h_next, te_next, G (a new run) */
 int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
             int mode);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
