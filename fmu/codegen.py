@@ -48,7 +48,7 @@ from .csource import (ComponentLayout, CPrinter, ExportError, block_key, c_array
 
 #: kinds of variable (the FMI causality) and the flat array each lives in
 PARAMETER, INPUT, OUTPUT, LOCAL, INDEPENDENT = "parameter", "input", "output", "local", "independent"
-ARRAY_CODE = {"T": 0, "P": 1, "U": 2, "Y": 3, "X": 4, "DX": 5}
+ARRAY_CODE = {"T": 0, "P": 1, "U": 2, "Y": 3, "X": 4, "DX": 5, "G": 6}
 CAUSALITY_CODE = {INDEPENDENT: 0, PARAMETER: 1, INPUT: 2, OUTPUT: 3, LOCAL: 4}
 SOLVER_STEP = "solver_step"
 #: the parameter bounding the RK4 substeps one doStep may take, and its default
@@ -350,6 +350,13 @@ class FusedModel:
                                       state_dependencies=sorted(first_state_vr + i
                                                                 for i in d_x_deps[k]),
                                       derivative_of=first_state_vr + k))
+            # the event indicators, which FMI 3.0 declares as variables (EventIndicator)
+            for cname, (off, n) in self.indicator_offsets.items():
+                for i, g in enumerate(_indicator_exprs(self.layouts[cname].block)):
+                    vars_.append(Variable(self.variable_name(cname, f"event_indicator[{i + 1}]"),
+                                          LOCAL, "G", off + i, "",
+                                          f"event indicator (a state event where it changes "
+                                          f"sign): {g}"))
         seen = {}
         for v in vars_:
             if v.name in seen:

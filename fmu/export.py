@@ -222,7 +222,8 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
         "description": text, "generationTool": GENERATION_TOOL,
         "generationDateAndTime": now, "variableNamingConvention": "structured"})
     if fmi_version == 2:
-        root.set("numberOfEventIndicators", "0")
+        # the event indicators are those of the model-exchange interface
+        root.set("numberOfEventIndicators", str(model.NG if model.model_exchange else 0))
         if model.model_exchange:
             me = ET.SubElement(root, "ModelExchange", {
                 "modelIdentifier": ident, "needsExecutionTool": "false",
@@ -341,6 +342,10 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
         for vr, known in model.initial_dependencies().items():
             ET.SubElement(ms, "InitialUnknown", valueReference=str(vr),
                           dependencies=" ".join(map(str, known)))
+        for vr, v in enumerate(model.variables):
+            if v.array == "G":  # no dependencies attribute: on every known (2.4.8; after the
+                # InitialUnknowns, as the schema orders them)
+                ET.SubElement(ms, "EventIndicator", valueReference=str(vr))
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 

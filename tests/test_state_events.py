@@ -120,3 +120,37 @@ def test_duct_loop_landing_order_with_located_saturations():
     coarse, one_ms = err(4e-3, "land"), err(1e-3, "land")
     assert coarse / one_ms > 4 ** 3.3, (coarse, one_ms)  # order above 3.3 over h / 4
     assert one_ms < 1e-8 < err(1e-3, None) / 100  # fixed steps: 3e-6 m at 1 ms
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_model_exchange_fmu_exports_the_indicators_for_cvode(tmp_path, version):
+    # fmpy's CVode finds the saturation's end from the exported indicators: an event row at
+    # t* (an instant off the output grid), the solution within the tolerance of the exact one
+    import fmpy
+    from fmpy.validation import validate_fmu
+    from fmu.export import export
+    path = export(saturated_loop(), tmp_path / "sat.fmu", fmi_version=version, step=0.1,
+                  stop_time=4.0, model_exchange=True)
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    assert md.numberOfEventIndicators == 2
+    names = ["p.y", "c.event_indicator[1]", "c.event_indicator[2]"]
+    r = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode", stop_time=4.0,
+                          output_interval=0.1, relative_tolerance=1e-10, output=names)
+    assert len(r) == 43  # 41 grid rows and the event (fmpy: a row before and after it)
+    assert np.min(np.abs(r["time"] - T_STAR)) < 1e-8
+    assert np.max(np.abs(r["p.y"] - exact(r["time"]))) < 1e-8
+    # the indicators as variables: L - (1 - x) and -L - (1 - x) up to sign, read at each row
+    g = np.sort(np.abs(np.column_stack([r[names[1]], r[names[2]]])), axis=1)
+    y = r["p.y"]
+    assert np.allclose(g, np.sort(np.abs(np.column_stack([1 - y - L, 1 - y + L])), axis=1),
+                       rtol=0, atol=1e-14)
+
+
+def test_co_simulation_only_fmu_declares_no_indicators(tmp_path):
+    import fmpy
+    from fmu.export import export
+    path = export(saturated_loop(), tmp_path / "sat.fmu", step=0.1, binary=False)
+    md = fmpy.read_model_description(str(path))
+    assert md.numberOfEventIndicators == 0
+    assert not [v for v in md.modelVariables if "event_indicator" in v.name]

@@ -160,8 +160,7 @@ def test_importer_lands_steps_on_the_instants(loop_me, version):
     host.add(comp)
     host.simulate(0.0, STOP, 0.01)
     expected = brush_instants(system["brush"].block, STOP)
-    assert len(comp.event_times) == len(expected)
-    assert max(abs(a - b) for a, b in zip(comp.event_times, expected)) < 1e-12
+    assert_instants_among(expected, comp.event_times)
 
 
 @pytest.mark.needs_cc
@@ -173,5 +172,12 @@ def test_fmpy_cvode_stops_at_the_instants(loop_me, version):
                           output_interval=0.01, output=["brush.contact_case"])
     repeated = [float(b) for a, b in zip(r["time"], r["time"][1:]) if a == b]
     expected = brush_instants(system["brush"].block, STOP)
-    assert len(repeated) == len(expected)
-    assert max(abs(a - b) for a, b in zip(repeated, expected)) < 1e-12
+    assert_instants_among(expected, repeated)
+
+
+def assert_instants_among(expected, events):
+    """Every brush instant is an event (to 1e-12 s); the other events are state events
+    (the motor saturation's onsets and ends, located from the exported event indicators:
+    tests/test_state_events.py), so there are more events than instants."""
+    assert all(min(abs(e - t) for e in events) < 1e-12 for t in expected), (expected, events)
+    assert len(events) > len(expected)

@@ -634,14 +634,16 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
 fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni)
 {
     Instance *c = allowed(comp, "fmi2GetEventIndicators", S_ME_READ);
-    (void)eventIndicators;
     if (!c) return fmi2Error;
-    if (ni != 0) {
-        logf_(c, fmi2Error, "logStatusError", "fmi2GetEventIndicators: %s has no event "
-              "indicators, %lu asked", SK_MODEL_NAME, (unsigned long)ni);
+    if (ni != (size_t)SK_NG_DECLARED || (ni > 0 && !eventIndicators)) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2GetEventIndicators: %lu asked, %s has %d "
+              "event indicators", (unsigned long)ni, SK_MODEL_NAME, SK_NG_DECLARED);
         return fmi2Error;
     }
-    return fmi2OK;
+    if (ni == 0)
+        return fmi2OK;
+    return from_runtime(c, sk_event_indicators(&c->m, eventIndicators),
+                        "fmi2GetEventIndicators");
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)

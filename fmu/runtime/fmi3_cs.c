@@ -761,14 +761,17 @@ fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndica
                                   size_t nEventIndicators)
 {
     Instance *c = allowed(instance, "fmi3GetEventIndicators", S_ME_READ);
-    (void)eventIndicators;
     if (!c) return fmi3Error;
-    if (nEventIndicators != 0) {
-        logf_(c, fmi3Error, "logStatusError", "fmi3GetEventIndicators: %s has no event "
-              "indicators, %lu asked", SK_MODEL_NAME, (unsigned long)nEventIndicators);
+    if (nEventIndicators != (size_t)SK_NG_DECLARED || (nEventIndicators > 0 && !eventIndicators)) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3GetEventIndicators: %lu asked, %s has %d "
+              "event indicators", (unsigned long)nEventIndicators, SK_MODEL_NAME,
+              SK_NG_DECLARED);
         return fmi3Error;
     }
-    return fmi3OK;
+    if (nEventIndicators == 0)
+        return fmi3OK;
+    return from_runtime(c, sk_event_indicators(&c->m, eventIndicators),
+                        "fmi3GetEventIndicators");
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
@@ -812,7 +815,7 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventI
     if (!c || !not_null(c, "fmi3GetNumberOfEventIndicators", nEventIndicators,
                         "nEventIndicators"))
         return fmi3Error;
-    *nEventIndicators = 0;
+    *nEventIndicators = (size_t)SK_NG_DECLARED;
     return fmi3OK;
 }
 

@@ -201,6 +201,14 @@ int sk_derivatives(SkModel *m)
 }
 #endif
 
+int sk_event_indicators(SkModel *m, double *g)
+{
+    int status = sk_refresh(m); /* the stage at (time, X): the connected inputs U */
+    if (status == SK_OK)
+        sk_indicators(m->time, m->X, m->U, m->P, g);
+    return status;
+}
+
 /* Number of RK4 substeps of a communication step h from t: h / solver_step rounded to the
    nearest integer when it is within rounding of one, else rounded up. A host passes h as a
    difference of its times (fmpy: (n+1) dt - n dt; OMSimulator: stopTime - time, time
@@ -662,6 +670,7 @@ int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, d
 
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
 {
+    double G[SK_DIM(SK_NG)];
     size_t k;
     int status;
     if (n > 0 && (!vr || !values)) {
@@ -679,6 +688,12 @@ int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
             break; /* all derivatives are computed at once */
         }
     }
+    for (k = 0; k < n && status == SK_OK; k++) {
+        if (sk_var_array[vr[k]] == SK_ARRAY_G) {
+            status = sk_event_indicators(m, G);
+            break;
+        }
+    }
     if (status != SK_OK)
         return status;
     for (k = 0; k < n; k++) {
@@ -689,6 +704,7 @@ int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
         case SK_ARRAY_U: values[k] = m->U[i]; break;
         case SK_ARRAY_Y: values[k] = m->Y[i]; break;
         case SK_ARRAY_DX: values[k] = m->DX[i]; break;
+        case SK_ARRAY_G: values[k] = G[i]; break;
         default: values[k] = m->X[i]; break;
         }
     }

@@ -32,6 +32,9 @@ static inline int sk_same(double a, double b)
 #define SK_NG 0
 #endif
 
+/* the event indicators an FMU declares: those of the model-exchange interface */
+#define SK_NG_DECLARED (SK_MODEL_EXCHANGE ? SK_NG : 0)
+
 /* number of external FMUs nested in the model (sk_nest.c); 0 unless sk_model.h says */
 #ifndef SK_NFMU
 #define SK_NFMU 0
@@ -57,6 +60,7 @@ static inline int sk_same(double a, double b)
 #define SK_ARRAY_Y 3
 #define SK_ARRAY_X 4
 #define SK_ARRAY_DX 5       /* state derivatives (model exchange: der(x) variables) */
+#define SK_ARRAY_G 6        /* event indicators (model exchange) */
 #define SK_CAUS_INDEPENDENT 0
 #define SK_CAUS_PARAMETER 1
 #define SK_CAUS_INPUT 2
@@ -155,6 +159,7 @@ int sk_reset(SkModel *m); /* fmiReset: defaults back, nested FMUs reset */
 int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
+int sk_event_indicators(SkModel *m, double *g); /* the SK_NG indicators at (time, X) */
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
 int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
