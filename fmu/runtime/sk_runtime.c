@@ -587,6 +587,17 @@ static int integrate_locating(SkModel *m, const SkStepping *s, double a, double 
             return status;
         events++;
         m->n_state_events++;
+        /* the indicators past the crossing; one that crossed but reads its old sign there
+           by rounding (|g| ~ 1e-15) takes its value at hi, lest the next piece locate the
+           same crossing again */
+        status = indicators_at(m, a + hi, m->G);
+        if (status != SK_OK)
+            return status;
+        for (it = 0; it < SK_NG; it++)
+            if ((m->ev_g0[it] > 0.0) != (m->ev_ghi[it] > 0.0) &&
+                (m->G[it] > 0.0) == (m->ev_g0[it] > 0.0))
+                m->G[it] = m->ev_ghi[it];
+        m->g_time = a + hi;
         a += hi;
         n = (int)ceil(density * (b - a) - 1e-9);
         if (n < 1)
