@@ -154,3 +154,17 @@ def test_co_simulation_only_fmu_declares_no_indicators(tmp_path):
     md = fmpy.read_model_description(str(path))
     assert md.numberOfEventIndicators == 0
     assert not [v for v in md.modelVariables if "event_indicator" in v.name]
+
+
+def test_located_run_does_not_depend_on_lean_stages_or_output_interval():
+    # locating evaluates whole stages at the pieces' ends; the states and recorded values are
+    # still those of the whole stage at every RK4 stage, and do not depend on the output grid
+    from fmu.compiled import CompiledEngine
+    system = duct_cleaning("reproduction")
+    rec = ["platform.X", "platform.Y", "motor.tau", "tracker.error"]
+    lean = CompiledEngine(system, events="land").run(0, 5, 1e-3, record=rec)
+    whole = CompiledEngine(system, lean=False, events="land").run(0, 5, 1e-3, record=rec)
+    sparse = CompiledEngine(system, events="land").run(0, 5, 1e-3, 0.1, record=rec)
+    for n in lean.dtype.names:
+        assert np.array_equal(lean[n], whole[n]), n
+        assert np.array_equal(lean[n][::100], sparse[n]), n
