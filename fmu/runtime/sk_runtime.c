@@ -543,8 +543,12 @@ static int integrate_locating(SkModel *m, const SkStepping *s, double a, double 
                         tau = c;
                 }
             }
-            if (!(tau > lo + 0.25 * w && tau < hi - 0.25 * w))
+            if (!(tau > lo && tau < hi))
                 tau = 0.5 * (lo + hi); /* no secant inside: bisect */
+            else if (tau < lo + 0.5 * w) /* the secant has converged on one end: a trial */
+                tau = lo + 0.5 * w;      /* half the width past it closes the bracket */
+            else if (tau > hi - 0.5 * w)
+                tau = hi - 0.5 * w;
             memcpy(m->X, m->ev_x0, nx); /* a trial from a over tau */
             memcpy(m->DX, m->ev_dx0, nx);
             m->time = a;
