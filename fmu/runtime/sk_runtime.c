@@ -52,7 +52,6 @@ void sk_stepping_reset(SkModel *m)
     m->h_next = 0.0;
     m->te_next = -HUGE_VAL;
     m->g_time = NAN;
-    m->n_state_events = 0;
 }
 
 int sk_reset(SkModel *m)
@@ -590,7 +589,6 @@ static int integrate_locating(SkModel *m, const SkStepping *s, double a, double 
         if (status != SK_OK)
             return status;
         events++;
-        m->n_state_events++;
         /* the indicators past the crossing; one that crossed but reads its old sign there
            by rounding (|g| ~ 1e-15) takes its value at hi, lest the next piece locate the
            same crossing again */

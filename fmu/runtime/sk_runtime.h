@@ -104,7 +104,6 @@ typedef struct {
         ev_dxlo[SK_DIM(SK_NX)];
     double ev_g0[SK_DIM(SK_NG)], ev_glo[SK_DIM(SK_NG)], ev_ghi[SK_DIM(SK_NG)],
         ev_gt[SK_DIM(SK_NG)];
-    int n_state_events;          /* located so far in this run (for reports) */
     /* failure report */
     int fail_kind, fail_index;
     double fail_time, fail_value;
