@@ -41,7 +41,7 @@ from cosim.results import (NonFiniteError, ResultWriter, SimulationError, add_st
                            recorded_variables)
 from cosim.progress import watch as progress_watch
 
-from . import build, nesting
+from . import build, nesting, stepping
 from .codegen import ARRAY_CODE, FusedModel
 from .csource import ExportError
 from .stage import STAGE_CUT, stage_cut_source
@@ -324,9 +324,11 @@ class CompiledEngine(Engine):
 
     ``events``: None (default), fixed steps whatever the blocks' time events; ``'land'``: each
     step is split at the blocks' declared time events (``eq.next_event``, e.g. the brush's
-    contact changes), so that no RK4 stage straddles a switch (RK4's order is kept across
-    them); one short step of 2e-12 s or so crosses each instant. The output points stay
-    those of the clock.
+    contact changes) and at the state events located in it (a sign change of a switching
+    function of the blocks' Piecewise conditions, e.g. a motor saturation's onset or end:
+    found by regula falsi on the step length, re-integrating from the step's start), so that
+    no RK4 stage straddles a switch (RK4's order is kept across them); one short step of
+    2e-12 s or so crosses each instant. The output points stay those of the clock.
 
     ``solver``: None or ``'rk4'`` (default), fixed-step RK4; ``'dopri5'`` or a dict
     ``{'method': 'dopri5', 'rtol': 1e-6, 'atol': 1e-9}`` (these defaults): each macro step
@@ -336,15 +338,11 @@ class CompiledEngine(Engine):
     communication grid; with ``events='land'`` it restarts at each time event."""
 
     name = "compiled"
-    EVENTS = (None, "land")
-    SOLVER_DEFAULTS = {"method": "rk4", "rtol": 1e-6, "atol": 1e-9}
 
     def __init__(self, system, substeps=None, compiler=None, lean=True, events=None,
                  solver=None, **kwargs):
-        if events not in self.EVENTS:
-            raise ValueError(f"{system.name}: events must be None or 'land' (steps landing on "
-                             f"the blocks' time events), got {events!r}")
-        self.solver = self._solver(system.name, solver)
+        stepping.check_events(system.name, events)
+        self.solver = stepping.check_solver(system.name, solver)
         if kwargs.get("algebraic_loops") == "iterate":
             raise ValueError(f"{system.name}: the compiled engine does not iterate algebraic "
                              f"loops; use engine='monolithic' or engine='cosim'")
@@ -373,26 +371,6 @@ class CompiledEngine(Engine):
         self.lib = self.compiled.lib
         if nested:
             self.substeps = 1  # each native block takes its own substeps (in the generated C)
-
-    @classmethod
-    def _solver(cls, name: str, solver) -> dict:
-        """The solver option checked: {'method', 'rtol', 'atol'}."""
-        if solver is None or isinstance(solver, str):
-            solver = {"method": solver or "rk4"}
-        if not isinstance(solver, dict) or set(solver) - set(cls.SOLVER_DEFAULTS):
-            raise ValueError(f"{name}: solver must be 'rk4', 'dopri5' or a dict with keys "
-                             f"method, rtol, atol; got {solver!r}")
-        out = dict(cls.SOLVER_DEFAULTS, **solver)
-        if out["method"] not in ("rk4", "dopri5"):
-            raise ValueError(f"{name}: solver method must be 'rk4' or 'dopri5', got "
-                             f"{out['method']!r}")
-        for key in ("rtol", "atol"):
-            v = out[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
-                    not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: solver {key} must be a positive number, got {v!r}")
-            out[key] = float(v)
-        return out
 
     def record_plan(self, record):
         """(names, array codes, indices) of the recorded columns, named as the Python engines."""

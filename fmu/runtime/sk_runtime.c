@@ -44,6 +44,14 @@ void sk_init(SkModel *m, double start_time)
 #endif
     m->running = 0;
     m->dirty = 1;
+    sk_stepping_reset(m);
+}
+
+void sk_stepping_reset(SkModel *m)
+{
+    m->h_next = 0.0;
+    m->te_next = -HUGE_VAL;
+    m->g_time = NAN;
 }
 
 int sk_reset(SkModel *m)
@@ -207,19 +215,34 @@ int sk_derivatives(SkModel *m)
 }
 #endif
 
+int sk_event_indicators(SkModel *m, double *g)
+{
+    int status = sk_refresh(m); /* the stage at (time, X): the connected inputs U */
+    if (status == SK_OK)
+        sk_indicators(m->time, m->X, m->U, m->P, g);
+    return status;
+}
+
 /* Number of RK4 substeps of a communication step h from t: h / solver_step rounded to the
    nearest integer when it is within rounding of one, else rounded up. A host passes h as a
    difference of its times (fmpy: (n+1) dt - n dt; OMSimulator: stopTime - time, time
    accumulated), each time rounded to eps |t|: the ratio is off by about eps |t| /
    solver_step (4e-10 at t = 1e4 s with solver_step = 1 ms), which must not turn one substep
    into two. The bound max_substeps is checked before any work starts. */
-int sk_substeps(SkModel *m, double t, double h, int *n)
+int sk_check_step(SkModel *m, double h)
 {
-    double step = m->P[SK_P_STEP], limit = m->P[SK_P_MAX_SUBSTEPS], ratio, nearest, count;
     if (!(h >= 0.0) || !isfinite(h)) {
         snprintf(m->msg, sizeof m->msg, "communication step %g s must be finite and >= 0", h);
         return SK_ERROR;
     }
+    return SK_OK;
+}
+
+int sk_substeps(SkModel *m, double t, double h, int *n)
+{
+    double step = m->P[SK_P_STEP], limit = m->P[SK_P_MAX_SUBSTEPS], ratio, nearest, count;
+    if (sk_check_step(m, h) != SK_OK)
+        return SK_ERROR;
     ratio = h / step;
     nearest = floor(ratio + 0.5);
     if (nearest >= 1.0 &&
@@ -248,6 +271,14 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
 {
     (void)mode; /* the held-input steps have no stage to lean */
     return sk_advance(m, t, h, substeps, t_end);
+}
+
+/* no landing or DOPRI5 with nested FMUs (fmu.stepping refuses them): held-input steps */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode)
+{
+    (void)s;
+    return sk_advance_mode(m, t, h, substeps, t_end, mode);
 }
 
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end)
@@ -441,10 +472,237 @@ int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, doub
     m->dirty = 1;
     return sk_refresh(m);
 }
+
+/* [a, b] by the run's solver; n: RK4 substeps */
+static int integrate(SkModel *m, const SkStepping *s, double a, double b, int n, int mode)
+{
+    if (s->dopri5)
+        return sk_dopri5(m, a, b, s->rtol, s->atol, &m->h_next, mode);
+    return sk_advance_mode(m, a, b - a, n, b, mode);
+}
+
+#if SK_NG > 0
+/* at most this many state events located in one piece between time events; the rest of it
+   is integrated without (an indicator chattering on its boundary would else take steps of
+   the location's width) */
+#define SK_MAX_STATE_EVENTS 64
+
+/* the indicators at (t, X) into g: the whole stage there unless it is current (U, Y and DX
+   at (t, X); the outputs are then current too) */
+static int indicators_at(SkModel *m, double t, double *g)
+{
+    if (!(m->time == t && m->dirty == 0)) {
+        int status = stage(m, t, m->X, m->DX);
+        if (status != SK_OK)
+            return status;
+        m->time = t;
+        m->dirty = 0;
+    }
+    sk_indicators(t, m->X, m->U, m->P, g);
+    return SK_OK;
+}
+
+/* 1 if an indicator has another sign in b than in a (0 counts as negative) */
+static int crossed(const double *a, const double *b)
+{
+    int i;
+    for (i = 0; i < SK_NG; i++)
+        if ((a[i] > 0.0) != (b[i] > 0.0))
+            return 1;
+    return 0;
+}
+
+/* [a, b] by the run's solver (n RK4 substeps), its state events located and landed on: if
+   an indicator changed sign over the piece, the earliest crossing is bracketed by the
+   Illinois variant of regula falsi on the step length, each trial re-integrated from a,
+   until the bracket [lo, hi] is within the width w of the time events' crossing; then the
+   states at lo (a smooth piece), one short RK4 step across [lo, hi] and the rest of the
+   piece from hi as a new piece. An indicator that crosses and returns within one piece is
+   not seen. */
+static int integrate_locating(SkModel *m, const SkStepping *s, double a, double b, int n,
+                              int mode)
+{
+    const double w = 1e-12 + 256.0 * DBL_EPSILON * fabs(b);
+    const double density = n / (b - a); /* RK4 substeps per second of the piece */
+    const size_t nx = sizeof(double) * SK_DIM(SK_NX), ng = sizeof(double) * SK_NG;
+    int events = 0, status;
+    while (1) {
+        double L = b - a, lo = 0.0, hi = L, flo = 1.0, fhi = 1.0, h0, hlo;
+        int it, side = 0, have_lo = 0;
+        if (!(m->g_time == a && m->dirty != 1)) { /* dirty 1: an input or state was set */
+            status = indicators_at(m, a, m->G);
+            if (status != SK_OK)
+                return status;
+            m->g_time = a;
+        }
+        memcpy(m->ev_g0, m->G, ng);
+        memcpy(m->ev_x0, m->X, nx);
+        memcpy(m->ev_dx0, m->DX, nx);
+        h0 = hlo = m->h_next;
+        status = integrate(m, s, a, b, n, mode);
+        if (status != SK_OK)
+            return status;
+        status = indicators_at(m, b, m->G);
+        if (status != SK_OK)
+            return status;
+        m->g_time = b;
+        if (!crossed(m->ev_g0, m->G) || events >= SK_MAX_STATE_EVENTS || !(L > 4.0 * w))
+            return SK_OK;
+        memcpy(m->ev_glo, m->ev_g0, ng);
+        memcpy(m->ev_ghi, m->G, ng);
+        for (it = 0; it < 200 && hi - lo > w; it++) {
+            double tau = -1.0;
+            int i, nt;
+            for (i = 0; i < SK_NG; i++) { /* the earliest crossing by the secants */
+                double gl = flo * m->ev_glo[i], gh = fhi * m->ev_ghi[i];
+                if ((m->ev_glo[i] > 0.0) != (m->ev_ghi[i] > 0.0) && gl != gh) {
+                    double c = lo + (hi - lo) * (gl / (gl - gh));
+                    if (tau < 0.0 || c < tau)
+                        tau = c;
+                }
+            }
+            if (!(tau > lo && tau < hi))
+                tau = 0.5 * (lo + hi); /* no secant inside: bisect */
+            else if (tau < lo + 0.5 * w) /* the secant has converged on one end: a trial */
+                tau = lo + 0.5 * w;      /* half the width past it closes the bracket */
+            else if (tau > hi - 0.5 * w)
+                tau = hi - 0.5 * w;
+            memcpy(m->X, m->ev_x0, nx); /* a trial from a over tau */
+            memcpy(m->DX, m->ev_dx0, nx);
+            m->time = a;
+            m->dirty = SK_DIRTY_OUTPUTS;
+            m->h_next = h0;
+            nt = (int)ceil(density * tau - 1e-9);
+            status = integrate(m, s, a, a + tau, nt < 1 ? 1 : nt,
+                               (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+            if (status == SK_OK)
+                status = indicators_at(m, a + tau, m->ev_gt);
+            if (status != SK_OK)
+                return status;
+            if (crossed(m->ev_g0, m->ev_gt)) { /* the crossing is before a + tau */
+                hi = tau;
+                memcpy(m->ev_ghi, m->ev_gt, ng);
+                fhi = 1.0;
+                if (side == 1) flo *= 0.5; /* Illinois: the end kept twice counts half */
+                side = 1;
+            } else {
+                lo = tau;
+                memcpy(m->ev_glo, m->ev_gt, ng);
+                memcpy(m->ev_xlo, m->X, nx);
+                memcpy(m->ev_dxlo, m->DX, nx);
+                hlo = m->h_next;
+                have_lo = 1;
+                flo = 1.0;
+                if (side == -1) fhi *= 0.5;
+                side = -1;
+            }
+        }
+        /* land: the states at a + lo, one short RK4 step across the crossing */
+        memcpy(m->X, have_lo ? m->ev_xlo : m->ev_x0, nx);
+        memcpy(m->DX, have_lo ? m->ev_dxlo : m->ev_dx0, nx);
+        m->time = a + lo;
+        m->dirty = SK_DIRTY_OUTPUTS;
+        m->h_next = hlo;
+        status = sk_advance_mode(m, a + lo, hi - lo, 1, a + hi,
+                                 (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        if (status != SK_OK)
+            return status;
+        events++;
+        /* the indicators past the crossing; one that crossed but reads its old sign there
+           by rounding (|g| ~ 1e-15) takes its value at hi, lest the next piece locate the
+           same crossing again */
+        status = indicators_at(m, a + hi, m->G);
+        if (status != SK_OK)
+            return status;
+        for (it = 0; it < SK_NG; it++)
+            if ((m->ev_g0[it] > 0.0) != (m->ev_ghi[it] > 0.0) &&
+                (m->G[it] > 0.0) == (m->ev_g0[it] > 0.0))
+                m->G[it] = m->ev_ghi[it];
+        m->g_time = a + hi;
+        a += hi;
+        n = (int)ceil(density * (b - a) - 1e-9);
+        if (n < 1)
+            n = 1;
+    }
+}
+#else
+static int integrate_locating(SkModel *m, const SkStepping *s, double a, double b, int n,
+                              int mode)
+{
+    return integrate(m, s, a, b, n, mode);
+}
+#endif
+
+static int bad_event(SkModel *m, double t, double te)
+{
+    snprintf(m->msg, sizeof m->msg, "the blocks' next time event after t = %.17g s is %.17g "
+             "s, not after it (eq.next_event must be strictly after the time it is asked at)",
+             t, te);
+    return SK_ERROR;
+}
+
+/* One macro step from t over h (`substeps` RK4 substeps) ending at t_end, split at the
+   blocks' declared time events (sk_next_event) so that no stage sees both sides of a
+   switch: a piece ends `gap` before each event te, one short step crosses
+   [te - gap, te + gap] (its stages may see either side: it moves the states by O(gap)), and
+   the next piece starts at te + gap. Comparisons of time made in floating point round to
+   either side of te itself, hence the gap, well above the rounding of t (1e-12 s plus 256
+   ulps of t_end). m->te_next: the next event after the last lookup. `mode` as
+   sk_advance_mode: SK_STATES_ONLY applies to the step's end, the pieces before it always
+   leave the outputs stale. */
+static int advance_landing(SkModel *m, const SkStepping *s, double t, double h, int substeps,
+                           double t_end, int mode)
+{
+    const double gap = 1e-12 + 256.0 * DBL_EPSILON * fabs(t_end);
+    double cur = t;
+    int status;
+    while (1) {
+        double te, end;
+        int n;
+        if (!(m->te_next > cur - gap)) { /* the cached event is behind: the next one */
+            double after = cur - gap;
+            m->te_next = sk_next_event(after, m->P);
+            if (!(m->te_next > after)) /* NaN, or not after: a wrong declaration */
+                return bad_event(m, after, m->te_next);
+        }
+        te = m->te_next;
+        if (te - gap >= t_end) { /* no event in reach: the rest of the step in one piece */
+            n = (int)ceil(substeps * ((t_end - cur) / h) - 1e-9);
+            return integrate_locating(m, s, cur, t_end, cur == t ? substeps : n < 1 ? 1 : n, mode);
+        }
+        end = te - gap > cur ? te - gap : te + gap < t_end ? te + gap : t_end;
+        if (!(end > cur)) { /* rounding: te + gap == cur; the event is behind after all */
+            m->te_next = sk_next_event(te, m->P);
+            if (!(m->te_next > te))
+                return bad_event(m, te, m->te_next);
+            continue;
+        }
+        n = (int)ceil(substeps * ((end - cur) / h) - 1e-9);
+        status = integrate_locating(m, s, cur, end, n < 1 ? 1 : n,
+                           end == t_end ? mode : (mode & SK_LEAN_STAGES) | SK_STATES_ONLY);
+        if (status != SK_OK || end == t_end)
+            return status;
+        cur = end;
+    }
+}
+
+/* One macro step by the stepping rule `s`, the one home of it: the compiled engine's run
+   loop (sk_engine.c) and the exported FMUs' doStep (fmi2_cs.c, fmi3_cs.c) both step
+   through here. */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode)
+{
+    if (s->land && h > 0.0)
+        return advance_landing(m, s, t, h, substeps, t_end, mode);
+    if (s->dopri5)
+        return sk_dopri5(m, t, t_end, s->rtol, s->atol, &m->h_next, mode);
+    return sk_advance_mode(m, t, h, substeps, t_end, mode); /* h: the caller's, not t_end - t */
+}
 #endif
 
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
 {
+    double G[SK_DIM(SK_NG)];
     size_t k;
     int status;
     if (n > 0 && (!vr || !values)) {
@@ -462,6 +720,12 @@ int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
             break; /* all derivatives are computed at once */
         }
     }
+    for (k = 0; k < n && status == SK_OK; k++) {
+        if (sk_var_array[vr[k]] == SK_ARRAY_G) {
+            status = sk_event_indicators(m, G);
+            break;
+        }
+    }
     if (status != SK_OK)
         return status;
     for (k = 0; k < n; k++) {
@@ -472,6 +736,7 @@ int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values)
         case SK_ARRAY_U: values[k] = m->U[i]; break;
         case SK_ARRAY_Y: values[k] = m->Y[i]; break;
         case SK_ARRAY_DX: values[k] = m->DX[i]; break;
+        case SK_ARRAY_G: values[k] = G[i]; break;
         default: values[k] = m->X[i]; break;
         }
     }

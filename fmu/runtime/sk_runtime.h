@@ -27,6 +27,14 @@ static inline int sk_same(double a, double b)
 #define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
 #define SK_NESTED 3         /* a nested FMU returned Discard/Error/Fatal: m->msg names it */
 
+/* number of event indicators (sk_indicators); 0 unless sk_model.h says */
+#ifndef SK_NG
+#define SK_NG 0
+#endif
+
+/* the event indicators an FMU declares: those of the model-exchange interface */
+#define SK_NG_DECLARED (SK_MODEL_EXCHANGE ? SK_NG : 0)
+
 /* number of external FMUs nested in the model (sk_nest.c); 0 unless sk_model.h says */
 #ifndef SK_NFMU
 #define SK_NFMU 0
@@ -58,6 +66,7 @@ static inline int sk_same(double a, double b)
 #define SK_ARRAY_Y 3
 #define SK_ARRAY_X 4
 #define SK_ARRAY_DX 5       /* state derivatives (model exchange: der(x) variables) */
+#define SK_ARRAY_G 6        /* event indicators (model exchange) */
 #define SK_CAUS_INDEPENDENT 0
 #define SK_CAUS_PARAMETER 1
 #define SK_CAUS_INPUT 2
@@ -88,6 +97,19 @@ typedef struct {
     double xs[SK_DIM(SK_NX)];
     /* Dormand-Prince 5(4) work (sk_dopri5): three more stages and the new state */
     double k5[SK_DIM(SK_NX)], k6[SK_DIM(SK_NX)], k7[SK_DIM(SK_NX)], x5[SK_DIM(SK_NX)];
+    /* stepping carried from one macro step to the next (sk_step): the Dormand-Prince step to
+       try next [s] (0: none yet) and the blocks' next time event found last [s] (-HUGE_VAL:
+       none looked up yet; valid while it lies ahead: events depend on time and fixed
+       parameters only) */
+    double h_next, te_next;
+    /* state events (sk_step with land): the indicators at g_time (NaN: none), and the work of
+       locating a crossing (the states, derivatives and indicators at the piece's start, at
+       the bracket's low end, at its high end and at a trial) */
+    double G[SK_DIM(SK_NG)], g_time;
+    double ev_x0[SK_DIM(SK_NX)], ev_dx0[SK_DIM(SK_NX)], ev_xlo[SK_DIM(SK_NX)],
+        ev_dxlo[SK_DIM(SK_NX)];
+    double ev_g0[SK_DIM(SK_NG)], ev_glo[SK_DIM(SK_NG)], ev_ghi[SK_DIM(SK_NG)],
+        ev_gt[SK_DIM(SK_NG)];
     /* failure report */
     int fail_kind, fail_index;
     double fail_time, fail_value;
@@ -127,6 +149,9 @@ typedef void (*SkStageFn)(double t, const double *X, const double *U, double *Y,
                           const double *P, const double *K, const double *TF, double *DX);
 /* the earliest time event of the blocks strictly after t [s], HUGE_VAL if none */
 double sk_next_event(double t, const double *P);
+/* the SK_NG event indicators at (t, X) into G (state events: the switching functions of the
+   blocks' Piecewise conditions); U: the connected inputs of the stage at (t, X) */
+void sk_indicators(double t, const double *X, const double *U, const double *P, double *G);
 void sk_directional(double t, const double *X, double *U, const double *P, const double *Y,
                     const double *dX, double *dU, double *dY, double *C, double *D);
 extern const double sk_p_default[SK_DIM(SK_NP)], sk_p_min[SK_DIM(SK_NP)], sk_p_max[SK_DIM(SK_NP)];
@@ -145,11 +170,23 @@ int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
 void sk_stage_cut(SkModel *m, SkStageFn cut);
+int sk_event_indicators(SkModel *m, double *g); /* the SK_NG indicators at (time, X) */
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
 int sk_dopri5(SkModel *m, double t, double t_end, double rtol, double atol, double *h_next,
               int mode);
+int sk_check_step(SkModel *m, double h); /* a communication step: finite and >= 0 */
 int sk_substeps(SkModel *m, double t, double h, int *n);
+/* how macro steps are integrated (sk_step): fixed-step RK4 (`substeps` per macro step) or,
+   dopri5 nonzero, Dormand-Prince 5(4) with error control (rtol, atol); land nonzero: split
+   at the blocks' time events (sk_next_event) */
+typedef struct {
+    int land, dopri5;
+    double rtol, atol;
+} SkStepping;
+void sk_stepping_reset(SkModel *m); /* forget h_next, te_next, G (a new run) */
+int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
+            int mode);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
 int sk_set_real(SkModel *m, const unsigned *vr, size_t n, const double *values, int allow_params);
 int sk_directional_derivative(SkModel *m, const unsigned *unknowns, size_t n_unknowns,
