@@ -15,11 +15,13 @@ SCENARIO_ONLY = {"preset": "--preset", "brush_force": "--brush-force",
                  "tracker_ignores_load": "--tracker-ignores-load", "load_sweep": "--load-sweep",
                  "sweep_stop": "--sweep-stop", "engine": "--engine",
                  "wall_reaction": "--wall-reaction", "tracker": "--tracker",
-                 "replace": "--replace", "events": "--events"}
+                 "replace": "--replace", "events": "--events",
+                 "no_figure": "--no-figure"}
 #: their defaults (a file run refuses any of them set otherwise)
 _RUN_DEFAULTS = {"preset": "reproduction", "brush_force": 50.0, "tracker_ignores_load": False,
                  "load_sweep": False, "sweep_stop": None, "engine": "compiled",
-                 "wall_reaction": False, "tracker": "paper", "replace": None, "events": None}
+                 "wall_reaction": False, "tracker": "paper", "replace": None, "events": None,
+                 "no_figure": False}
 #: --solver: a model-exchange FMU's (fmu.load) and the scenario's (the compiled engine's)
 FMU_SOLVERS, SCENARIO_SOLVERS = ("rk4", "cvode"), ("rk4", "dopri5")
 
@@ -136,6 +138,8 @@ def _add_run(subparsers):
     files.add_argument("--run-timeout", type=positive_float, default=None, metavar="S",
                        help="with --isolate: the longest the run may take, wall clock [s]")
     scenario = p.add_argument_group("built-in scenario only")
+    scenario.add_argument("--no-figure", action="store_true",
+                          help="write no figure8.png (drawing it is most of a warm run's time)")
     scenario.add_argument("--preset", choices=list(PRESETS), default=_RUN_DEFAULTS["preset"],
                           help="parameter preset (docs/presets.md); default: reproduction "
                                "('paper' stalls)")
@@ -233,14 +237,16 @@ def _run_scenario(args):
                                     tracker=args.tracker, replace=dict(args.replace or ()),
                                     stream_to=args.stream, progress=not args.no_progress,
                                     events=args.events,
-                                    solver=None if args.solver == "rk4" else args.solver)
+                                    solver=None if args.solver == "rk4" else args.solver,
+                                    figure=not args.no_figure)
     except SweepInterrupted as err:  # Ctrl-C in the load sweep: what finished is written
         print(f"cosim run: interrupted in the load sweep ({err.args[0]}); wrote {args.out}/"
               f"results.csv, summary.json (\"interrupted\": true), load_sweep.csv with the "
               f"finished runs", file=sys.stderr)
         raise
     print(json.dumps({k: v for k, v in summary.items() if k != "load_sweep"}, indent=2))
-    print(f"wrote {args.out}/results.csv, figure8.png, summary.json"
+    print(f"wrote {args.out}/results.csv, " + ("" if args.no_figure else "figure8.png, ")
+          + "summary.json"
           + (f", {args.stream}" if args.stream else "") + (", load_sweep.csv, load_sweep.png" if args.load_sweep else ""))
     return EXIT_CODES.get(summary["status"], 3)
 

@@ -64,6 +64,7 @@ def test_run_single_fmu(test_fmus, tmp_path, capsys):
                              "built-in scenario (duct-cleaning) nor an existing"),
     (["run", "{ssp}", "--preset", "exact"], "--preset: only for the built-in scenario"),
     (["run", "{ssp}", "--engine", "monolithic"], "--engine monolithic: only for the built-in"),
+    (["run", "{ssp}", "--no-figure"], "--no-figure: only for the built-in scenario"),
     (["run", "{ssp}", "--output-interval", "0.015"],
      "--output-interval 0.015 s must be a multiple of the step 0.01 s"),
     (["run", "{ssp}", "--start", "0.5"], "--stop 0.2 s must be after the start time 0.5 s"),

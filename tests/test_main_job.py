@@ -87,3 +87,13 @@ def test_load_sweep_writes_table_and_figure(tmp_path):
     assert known[0] == pytest.approx(ignored[0], rel=1e-12)
     assert ignored[1] > known[1]
     assert (tmp_path / "load_sweep.csv").exists() and (tmp_path / "load_sweep.png").exists()
+
+
+def test_no_figure_writes_the_same_results_without_figure8(tmp_path, capsys):
+    code, out = _run(tmp_path, "--no-figure")
+    assert code == 0 and not (out / "figure8.png").exists()
+    assert "figure8.png" not in capsys.readouterr().out.splitlines()[-1]
+    other = tmp_path / "with"
+    assert main(["run", "duct-cleaning", "--stop", "2", "--out", str(other)]) == 0
+    assert (other / "figure8.png").exists()
+    assert (out / "results.csv").read_bytes() == (other / "results.csv").read_bytes()

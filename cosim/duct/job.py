@@ -60,7 +60,7 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
                       output_interval=0.01, engine=DEFAULT_ENGINE, F_s=50.0, load_model=1.0,
                       load_sweep=False, sweep_forces=None, sweep_stop=None,
                       wall_reaction=0.0, tracker="paper", replace=None, stream_to=None,
-                      progress=False, events=None, solver=None) -> dict:
+                      progress=False, events=None, solver=None, figure=True) -> dict:
     """Run the scenario; write results.csv, figure8.png, summary.json (and the load sweep).
 
     Every step is recorded for the metrics (a saturation episode of a few steps counts); the
@@ -81,7 +81,8 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     ``events`` ('land') and ``solver`` ('dopri5' or ``{'method': 'dopri5', 'rtol': ...,
     'atol': ...}``): options of the compiled engine (:class:`fmu.compiled.CompiledEngine`),
     the load sweep's runs too; the summary's ``solver`` and ``events`` say what ran (RK4 at
-    fixed steps by default), and the figure's title.
+    fixed steps by default), and the figure's title. ``figure`` False: no figure8.png (its
+    drawing is most of a warm run's time; the load sweep's figure is still drawn).
     """
     clock = check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
                             wall_reaction, tracker, events, solver)
@@ -141,7 +142,9 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
             summary["reasons"] = [f"the simulation failed at t = {error.time:.6g} s: {error}"] + \
                 summary.get("reasons", [])
         summary["assumptions"] = _assumptions(system, preset, F_s, wall_reaction, summary)
-        figure8(result, out / "figure8.png", tau_limit, transient=transient, summary=summary)
+        if figure:
+            figure8(result, out / "figure8.png", tau_limit, transient=transient,
+                    summary=summary)
     stopped = None
     if load_sweep:
         summary["load_sweep"], stopped = _load_sweep(
