@@ -21,7 +21,7 @@ def build_driver(model, folder: Path, compiler: str, outputs=()) -> Path:
     """The driver over ``model``'s C, with the stage cut to the recorded ``outputs`` (Y
     indices) at the output points, as the engine runs it."""
     from fmu import build
-    from fmu.stage import stage_cut_source
+    from fmu.stage_cut import stage_cut_source
     sources = model.sources()
     sources["sk_stage_cut.c"] = stage_cut_source(sources["sk_model.c"], outputs)
     generated = []

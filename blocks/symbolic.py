@@ -32,7 +32,10 @@ def select(*cases):
     return sp.Piecewise(*cases)
 
 
-_ORDER_RELATIONS = (sp.StrictLessThan, sp.LessThan, sp.StrictGreaterThan, sp.GreaterThan)
+def _order_relations() -> tuple:
+    """SymPy's order relations (a function: SymPy is imported where it is used, not at import
+    time, blocks.lazy)."""
+    return (sp.StrictLessThan, sp.LessThan, sp.StrictGreaterThan, sp.GreaterThan)
 
 
 def switching_functions(exprs, fixed) -> list:
@@ -49,8 +52,8 @@ def switching_functions(exprs, fixed) -> list:
             for _, cond in pw.args:
                 if cond in (sp.true, sp.false):
                     continue
-                rels = cond.atoms(*_ORDER_RELATIONS) if not isinstance(
-                    cond, _ORDER_RELATIONS) else {cond}
+                order = _order_relations()
+                rels = cond.atoms(*order) if not isinstance(cond, order) else {cond}
                 for rel in sorted(rels, key=sp.default_sort_key):
                     if rel.free_symbols <= fixed:
                         continue

@@ -44,7 +44,7 @@ from cosim.progress import watch as progress_watch
 from . import build, nesting, stepping
 from .codegen import ARRAY_CODE, FusedModel
 from .csource import ExportError
-from .stage import STAGE_CUT, stage_cut_source
+from .stage_cut import STAGE_CUT, stage_cut_source
 
 log = logging.getLogger(__name__)
 
@@ -253,7 +253,7 @@ class CompiledModel:
 
     def stage_cut(self, outputs) -> "int | None":
         """The address of the model's stage cut to the state derivatives and the outputs
-        ``outputs`` (Y indices; an SkStageFn, :func:`fmu.stage.stage_cut_source`), built
+        ``outputs`` (Y indices; an SkStageFn, :func:`fmu.stage_cut.stage_cut_source`), built
         once per selection into a library of its own from the engine library's sk_model.c
         (cached on disk in the engine library's folder, under ``cuts/``) and kept with this
         model; None (the

@@ -22,6 +22,7 @@ from typing import Optional, Sequence
 import sympy as sp
 
 from .csource import ComponentLayout, CPrinter, block_key, kept
+from .stage_cut import unused_line
 
 def _parts(model) -> list[list[str]]:
     """The components grouped in connected parts (no connection leaves a part), each in
@@ -56,76 +57,14 @@ def stage_source(model) -> tuple[str, int, int]:
         C.append(f"/* ---- connected part {n}: {', '.join(members)} ---- */")
         for (name, signature, args), body, call in zip(_STAGE_FUNCTIONS, bodies, calls):
             C += [f"static void part{n}_{name}({signature})", "{",
-                  *(part.reindex(line) for line in body), _unused(args), "}", ""]
+                  *(part.reindex(line) for line in body), unused_line(args), "}", ""]
             call.append(f"    part{n}_{name}({args});")
         nk, ntf = nk + part_nk, ntf + part_ntf
     for (name, signature, args), call, comment in zip(_STAGE_FUNCTIONS, calls,
                                                        _STAGE_COMMENTS):
-        C += [comment, f"void sk_{name}({signature})", "{", *call, _unused(args), "}", ""]
+        C += [comment, f"void sk_{name}({signature})", "{", *call, unused_line(args), "}", ""]
     return "\n".join(C), nk, ntf
 
-
-
-#: a part's stage function in the text stage_source writes, and the lines of its body
-_PART_STAGE = re.compile(r"^static void part(\d+)_stage\(.*?\)\n\{\n(.*?)^\}$", re.S | re.M)
-_LOCAL = re.compile(r"^    const double (\w+) = (.*);$")
-_STORE = re.compile(r"^    (Y|U|DX)\[(\d+)\] = (.*);$")
-_NAME = re.compile(r"\b[A-Za-z_]\w*\b")
-
-#: the name of the function stage_cut_source writes (SkStageFn, fmu/runtime/sk_runtime.h)
-STAGE_CUT = "sk_stage_cut_fn"
-
-
-def stage_cut_source(model_c: str, outputs) -> str:
-    """C of ``sk_stage_cut_fn(t, X, U, Y, P, K, TF, DX)`` (an SkStageFn): the state
-    derivatives and the outputs ``Y[i]``, i in ``outputs``, from the text ``model_c`` of the
-    model's sk_model.c: each connected part's stage lines that those stores need, in the
-    stage's order, and nothing else (no other output, no connected input). The lines are the
-    stage's own (the one elimination, not a new one restricted to the outputs, whose trees
-    could round differently), so the values are sk_stage's bit for bit. The text is a
-    translation unit of its own: the model's preamble (includes, constants) and the
-    function, exported."""
-    wanted = {int(i) for i in outputs}
-    preamble = model_c[:model_c.index("\n/* ---- ")]
-    parts = list(_PART_STAGE.finditer(model_c))
-    if not parts or len(parts) != len(re.findall(r"^static void part\d+_stage\(", model_c,
-                                                 re.M)):
-        raise ValueError("sk_model.c: its part<n>_stage functions are not as stage_source "
-                         "writes them")
-    blocks = []
-    for m in parts:
-        locals_, stores = {}, []
-        for line in m[2].splitlines():
-            if (d := _LOCAL.match(line)):
-                locals_[d[1]] = line
-            elif (st := _STORE.match(line)):
-                if st[1] == "DX" or st[1] == "Y" and int(st[2]) in wanted:
-                    stores.append((line, st[3]))
-            elif not line.startswith("    (void)"):  # anything else: not cut blindly
-                raise ValueError(f"sk_model.c: part{m[1]}_stage has a line stage_source does "
-                                 f"not write: {line.strip()[:80]!r}")
-        needed, todo = set(), [n for _, e in stores for n in _NAME.findall(e)]
-        while todo:
-            name = todo.pop()
-            if name in locals_ and name not in needed:
-                needed.add(name)
-                todo += _NAME.findall(_LOCAL.match(locals_[name])[2])
-        if stores:
-            blocks += [f"    {{ /* connected part {m[1]} */",
-                       *("    " + line for n, line in locals_.items() if n in needed),
-                       *("    " + line for line, _ in stores), "    }"]
-    args = "t, X, U, Y, P, K, TF, DX"
-    return "\n".join([
-        preamble, "",
-        "#if defined(_WIN32)", "#define SK_CUT_API __declspec(dllexport)", "#else",
-        '#define SK_CUT_API __attribute__((visibility("default")))', "#endif", "",
-        f"/* the state derivatives and the outputs {sorted(wanted)} at (t, X): sk_stage's "
-        f"lines they need */",
-        f"SK_CUT_API void {STAGE_CUT}(double t, const double *X, const double *U, double *Y, "
-        f"const double *P, const double *K, const double *TF, double *DX);",
-        f"SK_CUT_API void {STAGE_CUT}(double t, const double *X, const double *U, double *Y, "
-        f"const double *P, const double *K, const double *TF, double *DX)",
-        "{", *blocks, _unused(args), "}", ""])
 
 
 #: the stage functions of a model (sk_<name>) and of each connected part (part<n>_<name>)
@@ -144,11 +83,6 @@ _STAGE_COMMENTS = (
 
 #: _Stage.source per part structure (N copies of a loop, or a sweep's systems, share one)
 _TEMPLATES: dict = {}
-
-
-def _unused(args: str) -> str:
-    """C line that uses the arguments ``args`` ('t, P, K'): no unused-parameter warnings."""
-    return "    " + " ".join(f"(void){a};" for a in args.split(", "))
 
 
 class _Part:
@@ -469,4 +403,4 @@ def _dependency_order(values: dict, roots: Sequence[sp.Expr]) -> list:
     return order
 
 
-__all__ = ["STAGE_CUT", "stage_cut_source", "stage_source"]
+__all__ = ["stage_source"]

@@ -158,7 +158,7 @@ BENCHMARK_RECORD = ["platform.position", "platform.heading", "platform.v_body", 
 
 
 def test_stage_cut_source_is_the_stage_cut_to_the_recorded_outputs():
-    from fmu.stage import STAGE_CUT, stage_cut_source
+    from fmu.stage_cut import STAGE_CUT, stage_cut_source
     source = FusedModel(duct_cleaning("reproduction"), exposed_inputs=[]).sources()["sk_model.c"]
     stage = _function(source, "stage")
     cut = re.search(rf"void {STAGE_CUT}\(.*?\)\n\{{\n.*?\n}}\n", stage_cut_source(source, [29, 33]),
@@ -285,7 +285,7 @@ def test_cut_of_several_connected_parts_bit_for_bit():
 
 
 def test_stage_cut_source_refuses_a_text_it_does_not_know():
-    from fmu.stage import stage_cut_source
+    from fmu.stage_cut import stage_cut_source
     source = FusedModel(duct_cleaning("reproduction"), exposed_inputs=[]).sources()["sk_model.c"]
     stage = _function(source, "stage")
     changed = source.replace(stage, stage.replace("    DX[0] = ", "    if (t > 0) DX[0] = "))

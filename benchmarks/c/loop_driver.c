@@ -19,7 +19,7 @@
 
 #include "sk_runtime.h"
 
-/* sk_stage_cut.c (fmu.stage.stage_cut_source for the recorded outputs) */
+/* sk_stage_cut.c (fmu.stage_cut.stage_cut_source for the recorded outputs) */
 void sk_stage_cut_fn(double t, const double *X, const double *U, double *Y, const double *P,
                      const double *K, const double *TF, double *DX);
 

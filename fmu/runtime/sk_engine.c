@@ -202,7 +202,7 @@ static double tick_time(sk_tick tick, sk_tick D)
 typedef int (*sk_flush_fn)(long long rows);
 
 /* `cut` (may be NULL; used with lean RK4 stages and without nested FMUs): sk_stage cut to
-   the state derivatives and the recorded outputs (fmu/stage.py stage_cut_source), evaluated
+   the state derivatives and the recorded outputs (fmu/stage_cut.py stage_cut_source), evaluated
    at the output points instead of the whole stage, the same bits. The whole stage still
    runs at the start, at the stop and at the first output point at least SK_WHOLE_STAGE_EVERY
    steps after the last one (SK_WHOLE_STAGE_EVERY, sk_runtime.h), so that an output neither

@@ -143,7 +143,7 @@ void sk_derivatives_only(double t, const double *X, const double *U, const doubl
                          const double *K, const double *TF, double *DX);
 void sk_start(const double *P, double *X, double *U);
 /* sk_stage cut to the state derivatives and some outputs, no U stores (the lines of sk_stage
-   they need: the same bits): generated per recorded selection (fmu/stage.py stage_cut_source)
+   they need: the same bits): generated per recorded selection (fmu/stage_cut.py stage_cut_source)
    into a library of its own, whose function the compiled engine is handed */
 typedef void (*SkStageFn)(double t, const double *X, const double *U, double *Y,
                           const double *P, const double *K, const double *TF, double *DX);
