@@ -289,7 +289,9 @@ class System:
         ``progress``: None or a callable ``progress(t)`` told the simulated time t [s] as the
         run advances (e.g. a :class:`cosim.progress.RunProgress`).
         ``events``: None, or ``'land'`` (engine='compiled' only): the steps are split at the
-        blocks' declared time events, so that RK4 keeps its order across the switches.
+        blocks' declared time events and land on the state events located from their
+        switching functions (the saturations' onsets and ends), so that RK4 keeps its order
+        across the switches.
         ``solver`` (engine='compiled' only): None (fixed-step RK4), ``'dopri5'`` or
         ``{'method': 'dopri5', 'rtol': ..., 'atol': ...}``: Dormand-Prince 5(4) with error
         control within each step (:class:`fmu.compiled.CompiledEngine`).

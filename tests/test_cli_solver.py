@@ -46,7 +46,7 @@ def test_the_default_run_says_rk4_at_fixed_steps(tmp_path, capsys):
 def test_the_label_names_the_tolerances_and_the_landing():
     label = solver_label({"solver": {"method": "dopri5", "rtol": 1e-8, "atol": 1e-10},
                           "events": "land"})
-    assert label == "DOPRI5 (rtol 1e-08, atol 1e-10), steps landing on time events"
+    assert label == "DOPRI5 (rtol 1e-08, atol 1e-10), steps landing on time and state events"
 
 
 @pytest.mark.parametrize("args, message", [

@@ -98,12 +98,12 @@ class FigureRows:
 
 def solver_label(summary: dict) -> str:
     """The solver of a run as its summary gives it: 'RK4', 'DOPRI5 (rtol 1e-06, atol 1e-09)',
-    with ', steps landing on time events' if they did."""
+    with ', steps landing on time and state events' if they did."""
     solver = summary.get("solver") or {"method": "rk4"}
     text = solver.get("method", "?").upper() + ("" if solver.get("method") == "rk4" else
                                                 f" (rtol {solver.get('rtol', float('nan')):g}, "
                                                 f"atol {solver.get('atol', float('nan')):g})")
-    return text + (", steps landing on time events" if summary.get("events") == "land" else "")
+    return text + (", steps landing on time and state events" if summary.get("events") == "land" else "")
 
 
 def _title(summary: dict) -> str:
