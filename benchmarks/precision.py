@@ -84,6 +84,25 @@ def peer_rhs(system):
     return FusedRHS(system, [POSITION])
 
 
+def rhs_costs(system, calls: int = 20000) -> str:
+    """One line: the cost of one evaluation [us] of the peers' right-hand side
+    (:func:`peer_rhs`, FusedRHS) beside LoopRHS (block by block), best of 3 at one state."""
+    import time
+
+    from .peers import LoopRHS
+    costs = []
+    for rhs in (peer_rhs(system), LoopRHS(system, [POSITION])):
+        X, best = np.asarray(rhs.x0, dtype=float) + 0.1, math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                rhs(1.234, X)
+            best = min(best, (time.perf_counter() - t0) / calls)
+        costs.append(best * 1e6)
+    return (f"peers' right-hand side: FusedRHS {costs[0]:.1f} us per evaluation, LoopRHS "
+            f"(block by block) {costs[1]:.1f} us")
+
+
 def saturation_events(system, rhs):
     """Event functions of the motor saturation's onsets and ends: |tau_cmd / n| - tau_max per
     side (state events: a kink of the torque where the tracker's command meets the limit)."""
@@ -302,6 +321,8 @@ def run(quick: bool = False, stop: float | None = None, skip=(), plot: Path | No
         f"{OUTPUT * 1e3:g} ms; reference DOP853 rtol {REF_RTOL:g} piecewise between the "
         f"{len(switching_instants(make_system(), stop))} switching instants (own error "
         f"{own:.1e} m against rtol 1e-12)")
+    if not quick:
+        out(rhs_costs(make_system()))
     results, warm = [], set()
     if quick:
         skip = tuple(skip) + ("cvode",)  # the FMU build would dominate a smoke test
