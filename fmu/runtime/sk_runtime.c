@@ -323,6 +323,41 @@ static int check_states(SkModel *m, double t_end)
    outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point;
    SK_NO_OUTPUTS (without SK_STATES_ONLY): nothing after the step (m->dirty = 1), the caller
    evaluates the derivatives and the outputs it needs there (sk_stage_cut). */
+#if SK_NFMU == 0
+/* RK4 as sk_advance_mode with SK_LEAN_STAGES, the stages unchecked: a non-finite derivative
+   makes the states non-finite (x + dt * NaN or inf is never finite), which the caller finds
+   after the step and then runs the step again on the checking path, which reports it as
+   always. The same operations in the same order: the same bits. 0 if k1 could not be
+   reused (a refresh failed: the caller takes the checking path). */
+static int rk4_unchecked(SkModel *m, double t, double dt, int substeps)
+{
+    double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
+    const double *P = m->P, *K = m->K, *U = m->U;
+    int i, k;
+    for (k = 0; k < substeps; k++) {
+        double tk = t + k * dt;
+        if (k == 0 && t == m->time) {
+            if (m->dirty != SK_DIRTY_OUTPUTS)
+                return 0;
+            memcpy(k1, m->DX, sizeof(double) * SK_NX);
+        } else {
+            time_functions_at(m, tk);
+            sk_derivatives_only(tk, X, U, P, K, m->TF, k1);
+        }
+        for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
+        time_functions_at(m, tk + dt / 2);
+        sk_derivatives_only(tk + dt / 2, xs, U, P, K, m->TF, k2);
+        for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];
+        sk_derivatives_only(tk + dt / 2, xs, U, P, K, m->TF, k3);
+        for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt * k3[i];
+        time_functions_at(m, tk + dt);
+        sk_derivatives_only(tk + dt, xs, U, P, K, m->TF, k4);
+        for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    return 1;
+}
+#endif
+
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
 {
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
@@ -330,6 +365,22 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
     int (*eval)(SkModel *, double, const double *, double *) =
         (mode & SK_LEAN_STAGES) ? derivatives_at : stage;
     int i, k;
+#if SK_NFMU == 0
+    if (SK_NX > 0 && h > 0.0 && (mode & SK_LEAN_STAGES)) {
+        double x0[SK_DIM(SK_NX)], s0 = 0.0, s1 = 0.0;
+        memcpy(x0, X, sizeof(double) * SK_NX);
+        if (rk4_unchecked(m, t, dt, substeps)) {
+            for (i = 0; i + 2 <= SK_NX; i += 2) {
+                s0 += X[i]; s1 += X[i + 1];
+            }
+            for (; i < SK_NX; i++)
+                s0 += X[i];
+            if (isfinite(s0 + s1)) /* else: again from x0 on the checking path below */
+                goto stepped;
+        }
+        memcpy(X, x0, sizeof(double) * SK_NX);
+    }
+#endif
     if (SK_NX > 0 && h > 0.0) {
         for (k = 0; k < substeps; k++) {
             /* the operation order of blocks.rk4 (STAGES, UPDATE: its one home), so results agree
@@ -353,6 +404,9 @@ int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, 
             for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
         }
         if (check_states(m, t_end)) return SK_NONFINITE;
+#if SK_NFMU == 0
+    stepped:
+#endif
         if (mode & SK_STATES_ONLY) {
             m->time = t_end;
             m->dirty = SK_DIRTY_OUTPUTS;
