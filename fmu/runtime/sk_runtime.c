@@ -267,15 +267,6 @@ int sk_substeps(SkModel *m, double t, double h, int *n)
 /* Held-input co-simulation of native blocks and nested FMUs, as cosim.engines.CosimEngine
    (Gauss-Seidel): the generated sk_mixed_step steps every component in the plan's order
    (cosim.plan, its steps and refreshes), then all outputs are evaluated at t_end. */
-/* RK4 from t over h in `substeps` equal substeps, ending at t_end. Modes (bits):
-   SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
-   stage (the outputs at every stage; the same states bit for bit); SK_STATES_ONLY: after the
-   step only the derivatives at (t_end, X) are evaluated (the next step's first stage), the
-   outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point;
-   SK_NO_OUTPUTS (without SK_STATES_ONLY): nothing after the step (m->dirty = 1), the caller
-   evaluates the derivatives and the outputs it needs there (sk_stage_cut). Lean stages run unchecked first
-   (rk4_unchecked); a step ending non-finite runs again on the checking path here, which
-   reports it. */
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
 {
     (void)mode; /* the held-input steps have no stage to lean */
@@ -360,6 +351,15 @@ static int rk4_unchecked(SkModel *m, double t, double dt, int substeps)
 }
 #endif
 
+/* RK4 from t over h in `substeps` equal substeps, ending at t_end. Modes (bits):
+   SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
+   stage (the outputs at every stage; the same states bit for bit); SK_STATES_ONLY: after the
+   step only the derivatives at (t_end, X) are evaluated (the next step's first stage), the
+   outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point;
+   SK_NO_OUTPUTS (without SK_STATES_ONLY): nothing after the step (m->dirty = 1), the caller
+   evaluates the derivatives and the outputs it needs there (sk_stage_cut). Lean stages run
+   unchecked first (rk4_unchecked); a step ending non-finite runs again on the checking path here, which
+   reports it. */
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
 {
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
