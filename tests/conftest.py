@@ -47,3 +47,12 @@ def test_fmus(tmp_path_factory):
     if not fmu_build.compiler_available():  # marked needs_cc: skipped before (conftest hook)
         pytest.skip("no C compiler (gcc or $CC) to build the test FMUs")
     return fmu_build.build_all(tmp_path_factory.mktemp("test_fmus"))
+
+
+@pytest.fixture(scope="module")
+def fresh_engine_cache(tmp_path_factory):
+    """The module's compiled engines go to a fresh cache folder ($SKIDSTEER_CACHE); used as
+    ``pytest.mark.usefixtures("fresh_engine_cache")`` in a module's ``pytestmark``."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
+        yield

@@ -35,15 +35,7 @@ from fmu import build
 from fmu.compiled import CompiledEngine, cache_dir, make_compiled_engine
 from helpers import Blowup
 
-pytestmark = pytest.mark.needs_cc
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _engine_cache(tmp_path_factory):
-    """Compiled engines of this session go to a fresh cache folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
-        yield
+pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
 
 
 def assert_same(result, reference, rtol=1e-9):

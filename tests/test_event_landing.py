@@ -21,18 +21,10 @@ from blocks.symbolic import select
 from cosim.duct.scenarios import duct_cleaning
 from cosim.system import System
 
-pytestmark = pytest.mark.needs_cc
+pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
 
 #: the instants [s] at which Square's s(t) switches (off any step grid used below)
 SWITCHES = (0.1234567, 0.3580245, 0.5925923, 0.8271601)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _engine_cache(tmp_path_factory):
-    """Compiled engines of this module go to a fresh cache folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
-        yield
 
 
 class Square(Block):

@@ -24,18 +24,10 @@ from fmu.export import export
 from helpers import run_cli
 from test_event_landing import Decay, exact, square_system
 
-pytestmark = pytest.mark.needs_cc
+pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
 
 OPTIONS = {"land": ("land", None), "dopri5": (None, "dopri5"),
            "land+dopri5": ("land", {"method": "dopri5", "rtol": 1e-8, "atol": 1e-11})}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _engine_cache(tmp_path_factory):
-    """Compiled engines of this module go to a fresh cache folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
-        yield
 
 
 def run_fmu(path, stop, h, names, **kwargs):

@@ -19,15 +19,7 @@ from cosim.system import System
 from fmu.codegen import FusedModel
 from fmu.compiled import CompiledEngine
 
-pytestmark = pytest.mark.needs_cc
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _engine_cache(tmp_path_factory):
-    """Compiled engines of this module go to a fresh cache folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
-        yield
+pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
 
 
 def assert_bits(a, b):

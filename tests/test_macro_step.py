@@ -36,6 +36,17 @@ def failures(system, error, *args, options=None, **kwargs):
     return found
 
 
+def pi_loop():
+    """A PI controller on a mass-spring-damper, in feedback."""
+    s = System("pi_loop")
+    s.add(PI("pi", unit_in="m", unit_out="N", kp=8.0, ki=5.0))
+    s.add(MassSpringDamper("msd"))
+    s.set_input("pi.u_s", 0.5)
+    s.connect("msd.x", "pi.u_m")
+    s.connect("pi.y", "msd.F")
+    return s
+
+
 def assert_identical(a, b):
     assert a.dtype == b.dtype and len(a) == len(b)
     for name in a.dtype.names:
@@ -93,12 +104,7 @@ def test_scaled_connections_substeps_and_a_second_run_bit_identical():
 
 
 def test_jacobi_and_fused_false_take_the_reference_path():
-    s = System("pi_loop")
-    s.add(PI("pi", unit_in="m", unit_out="N", kp=8.0, ki=5.0))
-    s.add(MassSpringDamper("msd"))
-    s.set_input("pi.u_s", 0.5)
-    s.connect("msd.x", "pi.u_m")
-    s.connect("pi.y", "msd.F")
+    s = pi_loop()
     for options in ({"order": "jacobi"}, {"fused": False}):
         engine = CosimEngine(s, **options)
         engine.run(0.0, 0.1, 0.01)
@@ -207,12 +213,7 @@ def test_native_blocks_and_an_fmu_bit_identical(test_fmus):
 
 
 def test_recorded_slices_and_probes_land_in_their_columns():
-    s = System("pi_loop")
-    s.add(PI("pi", unit_in="m", unit_out="N", kp=8.0, ki=5.0))
-    s.add(MassSpringDamper("msd"))
-    s.set_input("pi.u_s", 0.5)
-    s.connect("msd.x", "pi.u_m")
-    s.connect("pi.y", "msd.F")
+    s = pi_loop()
     # outputs x, v of msd are consecutive (one slice), the states between and after them
     r = s.simulate(0.0, 1.0, 0.01, record=["msd.x", "msd.vel", "msd.v", "pi.y", "msd.pos"])
     assert r.dtype.names == ("time", "msd.x", "msd.vel", "msd.v", "pi.y", "msd.pos")

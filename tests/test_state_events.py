@@ -19,18 +19,10 @@ from blocks.symbolic import saturate, select, switching_functions
 from cosim.duct.scenarios import duct_cleaning
 from cosim.system import System
 
-pytestmark = pytest.mark.needs_cc
+pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
 
 L = 0.3
 T_STAR = (1 - L) / L  # 2.333... s: off every step grid below
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _engine_cache(tmp_path_factory):
-    """Compiled engines of this module go to a fresh cache folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SKIDSTEER_CACHE", str(tmp_path_factory.mktemp("engine_cache")))
-        yield
 
 
 class Plant(Block):

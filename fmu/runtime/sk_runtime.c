@@ -122,6 +122,21 @@ static int stage(SkModel *m, double t, const double *x, double *dx)
     return check_outputs(m, t);
 }
 
+/* 1 if the SK_NX values v are all finite: a sum with a NaN or an infinity in it is never
+   finite (a finite sum can overflow: then a caller's search finds nothing); two partial sums
+   keep the additions independent */
+static int states_finite(const double *v)
+{
+    double s0 = 0.0, s1 = 0.0;
+    int i = 0;
+    for (; i + 2 <= SK_NX; i += 2) {
+        s0 += v[i]; s1 += v[i + 1];
+    }
+    for (; i < SK_NX; i++)
+        s0 += v[i];
+    return isfinite(s0 + s1);
+}
+
 /* The derivatives alone at (t, x) into dx (sk_derivatives_only: the values of stage() bit
    for bit, without the outputs no derivative needs). If one is not finite, the whole stage
    is evaluated again, so that a non-finite output is reported as stage() reports it; an
@@ -129,16 +144,9 @@ static int stage(SkModel *m, double t, const double *x, double *dx)
    points). */
 static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
 {
-    double s0 = 0.0, s1 = 0.0;
-    int i = 0;
     time_functions_at(m, t);
     sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
-    for (; i + 2 <= SK_NX; i += 2) {
-        s0 += dx[i]; s1 += dx[i + 1];
-    }
-    for (; i < SK_NX; i++)
-        s0 += dx[i];
-    if (isfinite(s0 + s1))
+    if (states_finite(dx))
         return SK_OK;
     return stage(m, t, x, dx);
 }
@@ -316,40 +324,46 @@ static int check_states(SkModel *m, double t_end)
     return 0;
 }
 
-#if SK_NFMU == 0
-/* RK4 as sk_advance_mode with SK_LEAN_STAGES, the stages unchecked: a non-finite derivative
-   makes the states non-finite (x + dt * NaN or inf is never finite), which the caller finds
-   after the step and then runs the step again on the checking path, which reports it as
-   always. The same operations in the same order: the same bits. 0 if k1 could not be
-   reused (a refresh failed: the caller takes the checking path). */
-static int rk4_unchecked(SkModel *m, double t, double dt, int substeps)
+typedef int (*SkEval)(SkModel *, double, const double *, double *);
+
+/* `substeps` RK4 steps of dt from t, each stage by `eval` (nonzero: not finite, reported):
+   the operation order of blocks.rk4 (STAGES, UPDATE: its one home), so results agree with
+   the Python engines to rounding; tests/test_rk4.py checks it bit for bit */
+static inline int rk4_steps(SkModel *m, double t, double dt, int substeps, SkEval eval)
 {
     double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
-    const double *P = m->P, *K = m->K, *U = m->U;
     int i, k;
     for (k = 0; k < substeps; k++) {
         double tk = t + k * dt;
         if (k == 0 && t == m->time) {
-            if (m->dirty != SK_DIRTY_OUTPUTS)
-                return 0;
+            /* k1 = the derivatives at (time, X), which the refresh at the end of the
+               previous step already evaluated (again only if an input changed since) */
+            if (m->dirty != SK_DIRTY_OUTPUTS) {
+                int status = sk_refresh(m);
+                if (status != SK_OK) return status;
+            }
             memcpy(k1, m->DX, sizeof(double) * SK_NX);
-        } else {
-            time_functions_at(m, tk);
-            sk_derivatives_only(tk, X, U, P, K, m->TF, k1);
-        }
+        } else if (eval(m, tk, X, k1)) return SK_NONFINITE;
         for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
-        time_functions_at(m, tk + dt / 2);
-        sk_derivatives_only(tk + dt / 2, xs, U, P, K, m->TF, k2);
+        if (eval(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
         for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];
-        sk_derivatives_only(tk + dt / 2, xs, U, P, K, m->TF, k3);
+        if (eval(m, tk + dt / 2, xs, k3)) return SK_NONFINITE;
         for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt * k3[i];
-        time_functions_at(m, tk + dt);
-        sk_derivatives_only(tk + dt, xs, U, P, K, m->TF, k4);
+        if (eval(m, tk + dt, xs, k4)) return SK_NONFINITE;
         for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
     }
-    return 1;
+    return SK_OK;
 }
-#endif
+
+/* The derivatives alone at (t, x), unchecked: a non-finite derivative makes the states
+   non-finite (x + dt * NaN or inf never is finite), which sk_advance_mode finds after the
+   step and then runs the step again with derivatives_at, which reports it */
+static int derivatives_unchecked(SkModel *m, double t, const double *x, double *dx)
+{
+    time_functions_at(m, t);
+    sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
+    return 0;
+}
 
 /* RK4 from t over h in `substeps` equal substeps, ending at t_end. Modes (bits):
    SK_LEAN_STAGES: the stages evaluate the derivatives alone (derivatives_at), else the whole
@@ -358,57 +372,31 @@ static int rk4_unchecked(SkModel *m, double t, double dt, int substeps)
    outputs are left stale (m->dirty = SK_DIRTY_OUTPUTS) for a refresh at an output point;
    SK_NO_OUTPUTS (without SK_STATES_ONLY): nothing after the step (m->dirty = 1), the caller
    evaluates the derivatives and the outputs it needs there (sk_stage_cut). Lean stages run
-   unchecked first (rk4_unchecked); a step ending non-finite runs again on the checking path here, which
-   reports it. */
+   unchecked first (derivatives_unchecked); a step ending non-finite runs again on the
+   checking path, which reports it. */
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode)
 {
-    double *X = m->X, *k1 = m->k1, *k2 = m->k2, *k3 = m->k3, *k4 = m->k4, *xs = m->xs;
+    double *X = m->X;
     double dt = h / substeps;
-    int (*eval)(SkModel *, double, const double *, double *) =
-        (mode & SK_LEAN_STAGES) ? derivatives_at : stage;
-    int i, k;
-#if SK_NFMU == 0
-    if (SK_NX > 0 && h > 0.0 && (mode & SK_LEAN_STAGES)) {
-        double x0[SK_DIM(SK_NX)], s0 = 0.0, s1 = 0.0;
-        memcpy(x0, X, sizeof(double) * SK_NX);
-        if (rk4_unchecked(m, t, dt, substeps)) {
-            for (i = 0; i + 2 <= SK_NX; i += 2) {
-                s0 += X[i]; s1 += X[i + 1];
-            }
-            for (; i < SK_NX; i++)
-                s0 += X[i];
-            if (isfinite(s0 + s1)) /* else: again from x0 on the checking path below */
-                goto stepped;
-        }
-        memcpy(X, x0, sizeof(double) * SK_NX);
-    }
-#endif
+    int status;
     if (SK_NX > 0 && h > 0.0) {
-        for (k = 0; k < substeps; k++) {
-            /* the operation order of blocks.rk4 (STAGES, UPDATE: its one home), so results agree
-               with the Python engines to rounding; tests/test_rk4.py checks it bit for bit */
-            double tk = t + k * dt;
-            if (k == 0 && t == m->time) {
-                /* k1 = the derivatives at (time, X), which the refresh at the end of the
-                   previous step already evaluated (again only if an input changed since) */
-                if (m->dirty != SK_DIRTY_OUTPUTS) {
-                    int status = sk_refresh(m);
-                    if (status != SK_OK) return status;
-                }
-                memcpy(k1, m->DX, sizeof(double) * SK_NX);
-            } else if (eval(m, tk, X, k1)) return SK_NONFINITE;
-            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k1[i];
-            if (eval(m, tk + dt / 2, xs, k2)) return SK_NONFINITE;
-            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt / 2 * k2[i];
-            if (eval(m, tk + dt / 2, xs, k3)) return SK_NONFINITE;
-            for (i = 0; i < SK_NX; i++) xs[i] = X[i] + dt * k3[i];
-            if (eval(m, tk + dt, xs, k4)) return SK_NONFINITE;
-            for (i = 0; i < SK_NX; i++) X[i] = X[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+        if (mode & SK_LEAN_STAGES) { /* unchecked first: one finite sum for the checks */
+            double x0[SK_DIM(SK_NX)];
+            memcpy(x0, X, sizeof(double) * SK_NX);
+            status = rk4_steps(m, t, dt, substeps, derivatives_unchecked);
+            if (status != SK_OK) /* a refresh's failure, as the checking path has it */
+                return status;
+            if (!states_finite(X)) { /* again from x0 on the checking path, which reports */
+                memcpy(X, x0, sizeof(double) * SK_NX);
+                status = rk4_steps(m, t, dt, substeps, derivatives_at);
+                if (status != SK_OK) return status;
+                if (check_states(m, t_end)) return SK_NONFINITE;
+            }
+        } else {
+            status = rk4_steps(m, t, dt, substeps, stage);
+            if (status != SK_OK) return status;
+            if (check_states(m, t_end)) return SK_NONFINITE;
         }
-        if (check_states(m, t_end)) return SK_NONFINITE;
-#if SK_NFMU == 0
-    stepped:
-#endif
         if (mode & SK_STATES_ONLY) {
             m->time = t_end;
             m->dirty = SK_DIRTY_OUTPUTS;
