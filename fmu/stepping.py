@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 
-#: the values of ``events``: fixed steps whatever the time events, or landing on them
+#: the values of ``events``: fixed steps whatever the events, or landing on the time events
+#: and the located state events
 EVENTS = (None, "land")
 #: the keys of ``solver`` as a dict, and their defaults
 SOLVER_DEFAULTS = {"method": "rk4", "rtol": 1e-6, "atol": 1e-9}
@@ -17,7 +18,7 @@ def check_events(name: str, events):
     """``events`` checked (None or 'land'); ValueError naming ``name`` (the system) if not."""
     if events not in EVENTS:
         raise ValueError(f"{name}: events must be None or 'land' (steps landing on the blocks' "
-                         f"time events), got {events!r}")
+                         f"time events and located state events), got {events!r}")
     return events
 
 
@@ -46,20 +47,21 @@ def check_solver(name: str, solver) -> dict:
 def describe(events, solver: dict, step: float) -> str:
     """The stepping in words, for an FMU's description and messages: e.g. 'fixed-step RK4
     (solver_step 0.001 s)' or 'Dormand-Prince 5(4), rtol 1e-06, atol 1e-09, steps landing
-    on the blocks' time events'."""
+    on the blocks' time events and located state events'."""
     if solver["method"] == "dopri5":
         text = f"Dormand-Prince 5(4) with error control, rtol {solver['rtol']:g}, atol " \
                f"{solver['atol']:g}"
     else:
         text = f"fixed-step RK4 (solver_step {step:g} s)"
-    return text + (", steps landing on the blocks' time events" if events == "land" else "")
+    return text + (", steps landing on the blocks' time events and located state events"
+                   if events == "land" else "")
 
 
 def c_header(events, solver: dict) -> str:
     """sk_options.h of an exported FMU: the stepping of its doStep as C macros."""
     land, dopri5 = int(events == "land"), int(solver["method"] == "dopri5")
     return ("/* how doStep integrates (fmu.stepping, chosen at export): SK_OPT_LAND 1 lands the\n"
-            "   steps on the blocks' time events; SK_OPT_DOPRI5 1 integrates by Dormand-Prince\n"
+            "   steps on the blocks' time events and located state events; SK_OPT_DOPRI5 1 integrates by Dormand-Prince\n"
             "   5(4) within SK_OPT_RTOL, SK_OPT_ATOL, else RK4 at solver_step */\n"
             f"#define SK_OPT_LAND {land}\n#define SK_OPT_DOPRI5 {dopri5}\n"
             f"#define SK_OPT_RTOL {solver['rtol']!r}\n#define SK_OPT_ATOL {solver['atol']!r}\n")
