@@ -30,10 +30,41 @@ def wanted(progress: bool) -> bool:
 
 
 def bar(total: Optional[float], progress: bool, desc: str, unit: str = "it", **options):
-    """A tqdm bar over ``total`` units (disabled unless :func:`wanted`); a context manager."""
+    """A tqdm bar over ``total`` units if :func:`wanted`, else a :class:`QuietBar` (tqdm is
+    not imported for a bar that is never drawn); a context manager."""
+    if not wanted(progress):
+        return QuietBar(total)
     from tqdm.auto import tqdm
-    return tqdm(total=total, desc=desc, unit=unit, disable=not wanted(progress), delay=DELAY,
-                file=sys.stderr, dynamic_ncols=True, **options)
+    return tqdm(total=total, desc=desc, unit=unit, delay=DELAY, file=sys.stderr,
+                dynamic_ncols=True, **options)
+
+
+class QuietBar:
+    """A bar that is not drawn: the part of tqdm's interface this project calls, doing
+    nothing but count."""
+
+    disable = True
+
+    def __init__(self, total: Optional[float] = None):
+        self.total, self.n = total, 0
+
+    def update(self, n: float = 1) -> None:
+        self.n += n
+
+    def set_description_str(self, desc: str = "", refresh: bool = True) -> None:
+        pass
+
+    def refresh(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def watch(read, progress, every: float = 0.2):
@@ -118,4 +149,4 @@ class RunProgress:
         self.close()
 
 
-__all__ = ["DELAY", "TICK", "RunProgress", "bar", "wanted", "watch"]
+__all__ = ["DELAY", "TICK", "QuietBar", "RunProgress", "bar", "wanted", "watch"]

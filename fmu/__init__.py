@@ -1,13 +1,34 @@
 """FMI and SSP on top of the co-simulation master: external FMUs as components
 (:func:`load`), systems and blocks as standalone FMUs (:func:`export`), system structure files
 (:func:`load_ssp`, :func:`save_ssp`), and the compiled engine (generated C run in-process),
-which importing this package registers as ``engine='compiled'``."""
-from .loader import load  # external FMUs as co-simulation components (fmu/importer.py)
-from .isolated import IsolatedFMU  # noqa: E402  an FMU in a process of its own (load(isolate=True))
+which importing this package registers as ``engine='compiled'``.
+
+The importing side (fmpy, lxml: ``load``, ``IsolatedFMU``, ``load_ssp``, ``save_ssp``) is
+imported on first use of those names, so a process that only runs the compiled engine (a
+warm ``cosim run duct-cleaning``) does not pay for it."""
+import importlib
+
 from .csource import ExportError  # noqa: E402
 from .export import export  # noqa: E402  standalone FMI 2.0/3.0 co-simulation FMUs (fmu/export.py)
 from .compiled import make_compiled_engine  # noqa: E402  registers engine='compiled'
-from .ssp import load_ssp, save_ssp  # noqa: E402  SSP 1.0 system structure files (fmu/ssp.py)
+
+#: the names imported on first use, by the module that defines them
+_LAZY = {"load": ".loader",  # external FMUs as co-simulation components (fmu/importer.py)
+         "IsolatedFMU": ".isolated",  # an FMU in a process of its own (load(isolate=True))
+         "load_ssp": ".ssp", "save_ssp": ".ssp"}  # SSP 1.0 system structure files (fmu/ssp.py)
+
+
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'fmu' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = ["load", "IsolatedFMU", "ExportError", "export", "make_compiled_engine", "load_ssp",
            "save_ssp"]

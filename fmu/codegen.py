@@ -39,7 +39,6 @@ from cosim.schedule import AlgebraicLoopError
 from cosim.system import System, WiringError
 
 from . import nesting
-from .isolated import isolation_note
 from .csource import (ComponentLayout, CPrinter, ExportError, block_key, c_array, c_float,
                       c_string, kept, transfer_lines)
 from blocks.lazy import lazy
@@ -121,6 +120,7 @@ class FusedModel:
         foreign = [n for n, c in system.components.items()
                    if not isinstance(c, BlockComponent) and not nesting.is_fmu(c)]
         if foreign:
+            from .isolated import isolation_note  # the error's hint; fmu.isolated imports fmpy
             raise ExportError(f"{system.name}: only native blocks and FMUs can be generated as "
                               f"C; neither: {', '.join(foreign)}"
                               f"{''.join(isolation_note(system.components[n]) for n in foreign)}")

@@ -23,6 +23,7 @@ the same file in the exported FMU and in the compiled engine.
 from __future__ import annotations
 
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 from typing import Optional, Sequence
@@ -32,7 +33,6 @@ import numpy as np
 from . import build
 from .csource import ExportError, c_float, c_string
 from .fmi_calls import type_name
-from .importer import FMUComponent
 from blocks.lazy import lazy
 
 sp = lazy("sympy")  # imported on first use (blocks.lazy): a warm run needs none
@@ -52,7 +52,10 @@ def _type_code(comp, fmi_type: str) -> str:
 
 def is_fmu(component) -> bool:
     """Whether ``component`` is an in-process FMU (it can be nested in generated C)."""
-    return isinstance(component, FMUComponent)
+    # no FMU exists before fmu.importer is imported: a process that loads none (the compiled
+    # engine on native blocks) need not import it and fmpy
+    importer = sys.modules.get("fmu.importer")
+    return importer is not None and isinstance(component, importer.FMUComponent)
 
 
 def check_nestable(system_name: str, comp) -> None:

@@ -1,7 +1,9 @@
 """A warm process (equations and compiled library in the disk cache, blocks.cache) imports no
 SymPy and no SciPy: building the System and running the CLI's main job need neither
-(blocks.lazy); the figure needs no pyplot (cosim.duct.report). Each check runs in a fresh
-subprocess after a warm-up run in the same cache."""
+(blocks.lazy); the figure needs no pyplot (cosim.duct.report); no FMU is loaded, so neither
+fmpy nor lxml (fmu imports its importing side on first use), and no bar is drawn, so no tqdm
+(cosim.progress). Each check runs in a fresh subprocess after a warm-up run in the same
+cache."""
 from __future__ import annotations
 
 import math
@@ -15,7 +17,7 @@ import pytest
 from blocks.lazy import LazyModule, lazy
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("sympy", "scipy", "matplotlib.pyplot")
+HEAVY = ("sympy", "scipy", "matplotlib.pyplot", "fmpy", "lxml", "tqdm")
 
 #: prints the heavy modules a code snippet left imported, on its last line
 CHECK = """
@@ -35,7 +37,7 @@ def run_python(code: str) -> str:
 
 
 @pytest.mark.needs_cc
-def test_a_warm_cli_run_imports_neither_sympy_nor_scipy(tmp_path):
+def test_a_warm_cli_run_imports_no_sympy_scipy_fmpy_or_tqdm(tmp_path):
     args = ["run", "duct-cleaning", "--stop", "0.2", "--out", str(tmp_path / "out")]
     warm_up = f"from cosim.cli import main; main({args!r})"  # returns the exit code
     run_python(warm_up)  # fills the cache if it is cold (SymPy then, of course)
