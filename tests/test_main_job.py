@@ -1,11 +1,16 @@
 """The main job end to end on a short horizon: files, summary, presets, command-line errors."""
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cosim import read_csv
 from cosim.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(tmp_path, *extra):
@@ -97,3 +102,24 @@ def test_no_figure_writes_the_same_results_without_figure8(tmp_path, capsys):
     assert main(["run", "duct-cleaning", "--stop", "2", "--out", str(other)]) == 0
     assert (other / "figure8.png").exists()
     assert (out / "results.csv").read_bytes() == (other / "results.csv").read_bytes()
+
+
+@pytest.mark.parametrize("own_process", [False, True])
+def test_a_figure_that_cannot_be_written_is_an_error_naming_it_after_the_results(
+        tmp_path, capsys, own_process):
+    """In this process (which may run other tests' threads: the figure is then drawn here)
+    and as a command of its own (on Linux drawn by a forked child, cosim.forked)."""
+    out = tmp_path / "out"
+    (out / "figure8.png").mkdir(parents=True)  # a folder where the figure would go
+    args = ["run", "duct-cleaning", "--stop", "1", "--out", str(out)]
+    if own_process:
+        done = subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=600)
+        code, err = done.returncode, done.stderr
+    else:
+        code, err = main(args), capsys.readouterr().err
+    assert code == 2
+    assert "cosim: error:" in err and "figure8.png" in err and "Traceback" not in err
+    # what was computed is kept: the results and the summary were written before
+    assert read_csv(out / "results.csv")["time"][-1] == pytest.approx(1.0)
+    assert json.loads((out / "summary.json").read_text())["status"] == "ok"

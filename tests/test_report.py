@@ -6,7 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.duct.report import DRAWN, PLOT_POINTS, FigureRows, envelope, figure8
+from cosim.duct.report import (DRAWN, PLOT_POINTS, FigureRows, build_figure8, decade_label,
+                               envelope, figure8)
+
+WHEELS = ("FL", "FR", "RR", "RL")
 
 
 def test_the_envelope_keeps_each_buckets_extremes_in_time_order():
@@ -83,3 +86,88 @@ def test_figure_rows_of_a_stream_keep_every_buckets_extremes_in_bounded_memory()
         assert np.array_equal(np.minimum.reduceat(values, np.searchsorted(inside,
                                                                           np.arange(buckets))),
                               y.min(axis=1))
+
+
+def _run_like(n: int = 6001) -> np.ndarray:
+    """Output points of a 60 s run in figure8's fields: smooth signals with a one-sample
+    spike (up and down) in every signal drawn as an envelope."""
+    names = ["time", "reference.zd[1]", "reference.zd[2]", "platform.z[1]", "platform.z[2]",
+             *DRAWN]
+    result = np.zeros(n, dtype=[(name, float) for name in names])
+    t = result["time"] = np.linspace(0.0, 60.0, n)
+    result["reference.zd[1]"] = result["reference.zd[2]"] = 0.05 * t
+    result["platform.z[1]"], result["platform.z[2]"] = 0.05 * t + 1e-3, 0.05 * t - 1e-3
+    for k, name in enumerate(DRAWN):
+        result[name] = (1.0 + 0.1 * k) * np.sin(t + k) + (2.0 if "traction" in name else 0.0)
+        result[name][1000 + 37 * k] += 5.0 + k  # single-sample peaks the envelope must keep
+        result[name][3000 + 41 * k] -= 0.5 if "traction" in name else 4.0 + k
+    result["platform.heading"] = np.radians(45.0) + 0.01 * np.sin(t)
+    result["platform.heading"][4321] = np.radians(46.0)
+    return result
+
+
+SUMMARY = {"status": "ok", "reasons": [], "preset": "reproduction", "engine": "compiled",
+           "step_s": 1e-3, "F_s_N": 50.0, "tracker": "paper, load known"}
+
+
+def test_figure8_has_every_panel_curve_label_and_legend():
+    result = _run_like()
+    fig = build_figure8(result, 5.0, 10.0, SUMMARY)
+    panels = fig.axes
+    titles = ["(a) path", "(b) heading", "(c) X position error", "(d) Y position error",
+              "(e) side torques, dotted: limit", "(f) lateral wheel forces",
+              "(g) contact force / friction, per wheel",
+              f"(h) normal loads; lowest tip margin {result['platform.tip_margin'].min():.2f} "
+              f"(0: tips over)"]
+    assert [a.get_title() for a in panels] == titles
+    assert [a.get_ylabel() for a in panels] == [
+        "Y [m]", "heading [deg]", "X error [mm]", "Y error [mm]", "wheel torque [N m]",
+        "lateral force [N]", "traction use [1]", "required normal load [N]"]
+    assert [a.get_xlabel() for a in panels] == ["X [m]", ""] + ["time [s]"] * 6
+    legends = [[t.get_text() for t in a.get_legend().get_texts()] if a.get_legend() else None
+               for a in panels]
+    band = ["start-up, not judged (< 10 s)", "paper's claim: 4 mm"]
+    assert legends == [["reference $z_d$", "tracked point $z$"], None, band, band,
+                       [r"$\tau_R$", r"$\tau_L$"], list(WHEELS),
+                       [*WHEELS, "friction limit (slip above)"],
+                       [f"N {w}" for w in WHEELS] + ["lift-off"]]
+    assert fig.get_suptitle() == ("duct cleaning: preset 'reproduction', engine compiled, RK4, "
+                                  "step 1 ms, F_s = 50 N, tracker: paper, load known")
+    # each curve covers its signal's whole range: the envelope keeps the planted peaks
+    curves = {"platform.heading": (panels[1], 0, np.degrees),
+              "tracker.error[1]": (panels[2], 0, lambda y: 1e3 * y),
+              "tracker.error[2]": (panels[3], 0, lambda y: 1e3 * y),
+              "motor.tau[1]": (panels[4], 0, None), "motor.tau[2]": (panels[4], 1, None)}
+    for i, quantity in enumerate(("F_lateral", "traction_use", "N_required"), start=1):
+        curves.update({f"platform.{quantity}[{w}]": (panels[4 + i], w - 1, None)
+                       for w in range(1, 5)})
+    for name, (axes, k, scale) in curves.items():
+        drawn = axes.get_lines()[k].get_ydata()
+        signal = result[name] if scale is None else scale(result[name])
+        assert len(drawn) <= 2 * PLOT_POINTS + 1, name
+        assert (drawn.max(), drawn.min()) == (signal.max(), signal.min()), name
+    assert len(panels[0].get_lines()) == 2 and len(panels[4].get_lines()) == 4  # + 2 limits
+    for axes in panels[2:4]:  # the zoom of the steady error, with its maximum written on it
+        (zoom,) = axes.child_axes
+        assert len(zoom.get_lines()) == 1 and zoom.texts[0].get_text().startswith(
+            "after 10 s: max ")
+    log_axis = panels[6].yaxis
+    assert log_axis.get_scale() == "log"
+    assert len(log_axis.get_minor_locator().tick_values(1e-3, 10.0)) == 0
+    assert log_axis.get_major_formatter()(1e-3) == "10\u207b\u00b3"
+
+
+def test_decade_labels_are_plain_text_powers_of_ten():
+    assert [decade_label(v) for v in (1e-6, 0.1, 1.0, 10.0, 1e12)] == [
+        "10\u207b\u2076", "10\u207b\u00b9", "10\u2070", "10\u00b9", "10\u00b9\u00b2"]
+    assert [decade_label(v) for v in (2e-3, 0.0, -1.0, float("nan"), float("inf"))] == [""] * 5
+
+
+def test_figure8_writes_a_png_of_its_size(tmp_path):
+    from PIL import Image
+    path = figure8(_run_like(), tmp_path / "figure8.png", 5.0, 10.0, SUMMARY)
+    with Image.open(path) as image:
+        image.verify()
+    with Image.open(path) as image:
+        assert image.format == "PNG" and image.size == (1200, 1300)
+        image.load()  # decodes every row

@@ -1,6 +1,7 @@
 """A warm process (equations and compiled library in the disk cache, blocks.cache) imports no
 SymPy and no SciPy: building the System and running the CLI's main job need neither
-(blocks.lazy); the figure needs no pyplot (cosim.duct.report); no FMU is loaded, so neither
+(blocks.lazy); the figure needs no pyplot (cosim.duct.report) and is drawn by a forked child
+(cosim.forked), so on Linux the process imports no matplotlib at all; no FMU is loaded, so neither
 fmpy nor lxml (fmu imports its importing side on first use), and no bar is drawn, so no tqdm
 (cosim.progress). Each check runs in a fresh subprocess after a warm-up run in the same
 cache."""
@@ -17,7 +18,7 @@ import pytest
 from blocks.lazy import LazyModule, lazy
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("sympy", "scipy", "matplotlib.pyplot", "fmpy", "lxml", "tqdm")
+HEAVY = ("sympy", "scipy", "matplotlib", "fmpy", "lxml", "tqdm")
 
 #: prints the heavy modules a code snippet left imported, on its last line
 CHECK = """
@@ -41,7 +42,8 @@ def test_a_warm_cli_run_imports_no_sympy_scipy_fmpy_or_tqdm(tmp_path):
     args = ["run", "duct-cleaning", "--stop", "0.2", "--out", str(tmp_path / "out")]
     warm_up = f"from cosim.cli import main; main({args!r})"  # returns the exit code
     run_python(warm_up)  # fills the cache if it is cold (SymPy then, of course)
-    assert run_python(warm_up) == ""
+    # and on Linux no matplotlib: figure8 is drawn by a forked child (cosim.forked)
+    assert run_python(warm_up) == ("" if sys.platform.startswith("linux") else "matplotlib")
     assert (tmp_path / "out" / "figure8.png").stat().st_size > 0
 
 

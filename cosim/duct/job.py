@@ -15,6 +15,7 @@ import numpy as np
 
 from cosim.clock import Clock
 from cosim.engines import make_engine
+from cosim.forked import ForkedCall
 from cosim.progress import RunProgress
 from cosim.results import (ResultWriter, SimulationError, check_stream_path,
                            iter_result_chunks, write_csv)
@@ -23,6 +24,7 @@ from .limits import steady_torque_demand, wall_load_limits
 from .metrics import StreamingSummary, metric_names, wheel_torque_limit
 from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRANSIENT
 from .report import FigureRows, figure8, load_sweep_figure
+from .report import prepare as prepare_figure
 from .scenarios import RECORD, TRACKERS, duct_cleaning
 
 log = logging.getLogger(__name__)
@@ -92,67 +94,78 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output folder {str(out)!r} exists and is not a folder")
-    with RunProgress(f"duct-cleaning {preset}", stop, progress) as bar:
-        bar.stage("building the equations" + (" and the C" if engine == "compiled" else ""))
-        system = duct_cleaning(preset, F_s=F_s, load_model=load_model,
-                               brush={"wall_reaction": wall_reaction}, tracker=tracker,
-                               replace=replace)
-        runner = make_engine(system, engine, **options)
-        bar.stage(f"simulating ({runner.name})")
-        out.mkdir(parents=True, exist_ok=True)
-        tau_limit = wheel_torque_limit(preset)
-        transient = min(TRANSIENT, stop / 2)
-        summary = {"status": "ok", "reasons": [], "preset": preset, "engine": runner.name,
-                   "engine_requested": engine,
-                   "tracker": f"{tracker}, " + ("load known" if load_model == 1 else "load unknown"
-                                                if load_model == 0 else f"load_model {load_model:g}"),
-                   "F_s_N": F_s, "wall_reaction": wall_reaction,
-                   "solver": _solver_of(runner),
-                   "events": events or "none", "stop_s": stop, "step_s": step,
-                   "metrics_sampled_every_s": step, "csv_output_interval_s": clock.output_ticks /
-                   clock.D, "error_window_s": [transient, stop], "wheel_torque_limit_Nm": tau_limit}
-        if replace:
-            summary["replaced"] = {name: str(getattr(system[name], "path", new))
-                                   for name, new in replace.items()}
-        if runner.name != engine:
-            log.warning("engine %r ran as %r (no C compiler)", engine, runner.name)
-        error = None
-        try:
-            full = runner.run(0.0, stop, step, step, RECORD, progress=bar,
-                              **({} if stream_to is None else {"stream_to": stream_to}))
-        except SimulationError as err:  # keep and report what was computed before the failure
-            full, error = err.result, err
-            log.error("run failed: %s", err)
-        bar.stage("writing results and figure")
-        if stream_to is not None:  # the file read once, a chunk at a time
-            result, metrics = _from_stream(stream_to, clock, out / "results.csv",
-                                           StreamingSummary(transient, tau_limit))
-            summary["streamed_to"] = str(stream_to)
-        else:
-            result = _output_points(full, clock)
-            write_csv(result, out / "results.csv")
-            metrics = StreamingSummary(transient, tau_limit)
-            metrics.add(full)
-        try:
-            summary.update(metrics.summary())
-        except ValueError as err:  # a run that failed early has nothing after the transient
-            summary["metrics"] = f"not available: {err}"
-        if error is not None:
-            summary.update(status="failed", error=str(error))
-            summary["reasons"] = [f"the simulation failed at t = {error.time:.6g} s: {error}"] + \
-                summary.get("reasons", [])
-        summary["assumptions"] = _assumptions(system, preset, F_s, wall_reaction, summary)
-        if figure:
-            figure8(result, out / "figure8.png", tau_limit, transient=transient,
-                    summary=summary)
-    stopped = None
-    if load_sweep:
-        summary["load_sweep"], stopped = _load_sweep(
-            preset, out, sweep_forces, sweep_stop or stop, step, engine,
-            min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress, options)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if stopped is not None:  # Ctrl-C in the load sweep: raised once its runs are written
-        raise stopped
+    # figure8 is drawn by a child forked now: it imports matplotlib while this process builds
+    # and runs the system, and draws while this one writes results.csv (cosim.forked)
+    drawing = ForkedCall("figure8.png", prepare_figure) if figure else None
+    try:
+        with RunProgress(f"duct-cleaning {preset}", stop, progress) as bar:
+            bar.stage("building the equations" + (" and the C" if engine == "compiled" else ""))
+            system = duct_cleaning(preset, F_s=F_s, load_model=load_model,
+                                   brush={"wall_reaction": wall_reaction}, tracker=tracker,
+                                   replace=replace)
+            runner = make_engine(system, engine, **options)
+            bar.stage(f"simulating ({runner.name})")
+            out.mkdir(parents=True, exist_ok=True)
+            tau_limit = wheel_torque_limit(preset)
+            transient = min(TRANSIENT, stop / 2)
+            load = ("load known" if load_model == 1 else "load unknown" if load_model == 0
+                    else f"load_model {load_model:g}")
+            summary = {"status": "ok", "reasons": [], "preset": preset, "engine": runner.name,
+                       "engine_requested": engine, "tracker": f"{tracker}, {load}",
+                       "F_s_N": F_s, "wall_reaction": wall_reaction,
+                       "solver": _solver_of(runner),
+                       "events": events or "none", "stop_s": stop, "step_s": step,
+                       "metrics_sampled_every_s": step,
+                       "csv_output_interval_s": clock.output_ticks / clock.D,
+                       "error_window_s": [transient, stop], "wheel_torque_limit_Nm": tau_limit}
+            if replace:
+                summary["replaced"] = {name: str(getattr(system[name], "path", new))
+                                       for name, new in replace.items()}
+            if runner.name != engine:
+                log.warning("engine %r ran as %r (no C compiler)", engine, runner.name)
+            error = None
+            try:
+                full = runner.run(0.0, stop, step, step, RECORD, progress=bar,
+                                  **({} if stream_to is None else {"stream_to": stream_to}))
+            except SimulationError as err:  # keep and report what was computed before it
+                full, error = err.result, err
+                log.error("run failed: %s", err)
+            bar.stage("writing results and figure")
+            if stream_to is not None:  # the file read once, a chunk at a time
+                result, metrics = _from_stream(stream_to, clock, out / "results.csv",
+                                               StreamingSummary(transient, tau_limit))
+                summary["streamed_to"] = str(stream_to)
+            else:
+                result = _output_points(full, clock)
+                metrics = StreamingSummary(transient, tau_limit)
+                metrics.add(full)
+            try:
+                summary.update(metrics.summary())
+            except ValueError as err:  # a run that failed early has nothing after the transient
+                summary["metrics"] = f"not available: {err}"
+            if error is not None:
+                summary.update(status="failed", error=str(error))
+                summary["reasons"] = [f"the simulation failed at t = {error.time:.6g} s: "
+                                      f"{error}"] + summary.get("reasons", [])
+            summary["assumptions"] = _assumptions(system, preset, F_s, wall_reaction, summary)
+            if drawing is not None:
+                drawing.start(figure8, result, out / "figure8.png", tau_limit, transient=transient,
+                              summary=summary)
+            if stream_to is None:  # the streamed run's CSV was written as its file was read
+                write_csv(result, out / "results.csv")
+        stopped = None
+        if load_sweep:
+            summary["load_sweep"], stopped = _load_sweep(
+                preset, out, sweep_forces, sweep_stop or stop, step, engine,
+                min(TRANSIENT, (sweep_stop or stop) / 2), tracker, replace, progress, options)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if drawing is not None:  # figure8.png complete, or its error raised: the rest is written
+            drawing.result()
+        if stopped is not None:  # Ctrl-C in the load sweep: raised once its runs are written
+            raise stopped
+    finally:
+        if drawing is not None:
+            drawing.close()  # the child ended (nothing drawn if the run failed before it)
     return summary
 
 

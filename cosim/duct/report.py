@@ -1,12 +1,20 @@
 """Figures of the duct-cleaning run in the style of the paper's Figure 8, and the load sweep."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 #: the paper's claim: position errors within about 4 mm
 CLAIM_MM = 4.0
+
+
+def prepare() -> None:
+    """Import what :func:`figure8` draws with (matplotlib's Figure and Agg canvas, about 0.4 s):
+    what a process that will draw it can do before its data exist (cosim.forked)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
 
 
 def _figure(figsize):
@@ -116,19 +124,36 @@ def _title(summary: dict) -> str:
 
 def figure8(result: np.ndarray, path, tau_limit: float, transient: float = 10.0,
             summary: dict | None = None) -> Path:
-    """Path against reference; X/Y tracking errors [mm] with the paper's 4 mm band, the
-    start-up window (before ``transient`` [s], not judged) shaded and a zoom of the steady
-    error; side torques with the wheel-side limit [N.m]; lateral wheel forces [N]; the
-    feasibility monitors (traction use per wheel, tip margin). ``summary`` (the main job's)
-    names the run in the title and puts its status and reasons on the figure when not ok."""
+    """Write :func:`build_figure8`'s figure to ``path`` (PNG, 1200 x 1300 px); returns the
+    path."""
+    import matplotlib
+    path = Path(path)
+    with matplotlib.rc_context(_STYLE):
+        fig = build_figure8(result, tau_limit, transient, summary)
+        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # zlib's fastest level
+    return path
+
+
+#: figure8's size [in] and resolution [px/in]: 1200 x 1300 px
+FIGSIZE, DPI = (12, 13), 100
+
+
+def build_figure8(result: np.ndarray, tau_limit: float, transient: float = 10.0,
+                  summary: dict | None = None):
+    """The figure (a matplotlib Figure on an Agg canvas, not drawn yet): path against
+    reference; X/Y tracking errors [mm] with the paper's 4 mm band, the start-up window
+    (before ``transient`` [s], not judged) shaded and a zoom of the steady error; side torques
+    with the wheel-side limit [N.m]; lateral wheel forces [N]; the feasibility monitors
+    (traction use per wheel, tip margin). ``summary`` (the main job's) names the run in the
+    title and puts its status and reasons on the figure when not ok."""
     import matplotlib
     with matplotlib.rc_context(_STYLE):
-        return _figure8(result, Path(path), tau_limit, transient, summary or {})
+        return _figure8(result, tau_limit, transient, summary or {})
 
 
-def _figure8(result, path: Path, tau_limit, transient, summary) -> Path:
+def _figure8(result, tau_limit, transient, summary):
     t = result["time"]
-    fig = _figure((12, 13))
+    fig = _figure(FIGSIZE)
     ax = fig.subplots(4, 2)
     a = ax[0, 0]
     every = max(1, len(t) // (2 * PLOT_POINTS))  # smooth paths: every k-th point is exact
@@ -177,6 +202,10 @@ def _figure8(result, path: Path, tau_limit, transient, summary) -> Path:
         a.plot(*envelope(t, result[f"platform.traction_use[{i}]"]), lw=0.6, label=name)
     a.axhline(1.0, color="C3", ls="--", lw=1, label="friction limit (slip above)")
     a.set_yscale("log")
+    # decades as plain text, no minor ticks: matplotlib's 10^k labels are mathtext, and the
+    # log axis's minor ticks were a quarter of the figure's ticks (issue 19: the figure's cost)
+    a.minorticks_off()
+    a.yaxis.set_major_formatter(decade_label)
     a.set_ylabel("traction use [1]"), a.set_title("(g) contact force / friction, per wheel")
     a.legend(ncol=3, fontsize=7, loc="upper right")
     a = ax[3, 1]
@@ -200,8 +229,20 @@ def _figure8(result, path: Path, tau_limit, transient, summary) -> Path:
     # fixed margins: tight_layout would lay every tick label out once more (a second draw)
     fig.subplots_adjust(left=0.07, right=0.985, bottom=0.04,
                         top=0.87 if status != "ok" else 0.94, hspace=0.42, wspace=0.2)
-    fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})  # zlib's fastest level
-    return path
+    return fig
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076"
+                                            "\u2077\u2078\u2079")
+
+
+def decade_label(value: float, pos=None) -> str:
+    """A log axis's tick label: '10⁻³' at a power of ten, '' elsewhere (plain text with
+    Unicode superscripts: no mathtext to lay out)."""
+    k = math.log10(value) if value > 0 and math.isfinite(value) else math.nan
+    if not (math.isfinite(k) and abs(k - round(k)) < 1e-9):
+        return ""
+    return "10" + str(round(k)).translate(_SUPERSCRIPT)
 
 
 def _wrap(text: str, width: int = 140) -> str:
