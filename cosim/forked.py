@@ -12,8 +12,8 @@ The child is forked with this process's modules already imported and ends with `
 pickled through a pipe (written by a thread: the parent does not wait for the child to read),
 the value or the exception comes back the same way; a child that dies without answering (a
 signal, a crash) is an error naming ``what`` and how it ended. Leaving the ``with`` block
-without :meth:`start` (an error in the parent's work) ends the child without calling anything;
-after :meth:`start`, leaving it waits for the call to finish.
+without :meth:`start` (an error in the parent's work) kills the child, which was only
+preparing; after :meth:`start`, leaving it waits for the call to finish.
 
 Where forking is not known to be safe (not Linux; a process with more than one thread, whose
 locks a child could inherit held), nothing is forked: :meth:`start` calls the function in this
@@ -25,6 +25,7 @@ import gc
 import logging
 import os
 import pickle
+import signal
 import sys
 import threading
 import traceback
@@ -115,32 +116,37 @@ class ForkedCall:
         raise value
 
     def _wait(self):
-        """(the child's answer or None, how the child ended); reaps the child once."""
+        """(the child's answer or None, how the child ended); reaps the child, once."""
         if self._done:
             raise RuntimeError(f"{self.what}: already waited for")
         self._done = True
-        if self._writer is not None:
+        data = b""
+        try:
             self._writer.join()
-        else:  # never started: EOF tells the child to end without calling anything
-            os.close(self._task_w)
-        with os.fdopen(self._answer_r, "rb") as pipe:
-            data = pipe.read()
-        _, status = os.waitpid(self.pid, 0)
-        ended = (f"was ended by signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
-                 else f"exited with status {os.WEXITSTATUS(status)}")
+            with os.fdopen(self._answer_r, "rb") as pipe:
+                data = pipe.read()
+        finally:  # reaped even when this wait is interrupted (Ctrl-C reaches the child too)
+            _, status = os.waitpid(self.pid, 0)
+        ended = _ended(status)
         try:
             return (pickle.loads(data) if data else None), ended
         except Exception as err:  # a malformed answer is no answer
             return None, f"{ended} (its answer unreadable: {err})"
 
     def close(self) -> None:
-        """End the child: without calling anything if :meth:`start` was not called, else once
-        its call is done (its result dropped, a failure logged)."""
+        """End the child: at once if :meth:`start` was not called (it was only preparing),
+        else once its call is done (its result dropped, a failure logged)."""
         if self.pid is None or self._done:
             return
-        started = self._sent is not None
+        if self._sent is None:
+            self._done = True
+            os.kill(self.pid, signal.SIGKILL)
+            for fd in (self._task_w, self._answer_r):
+                os.close(fd)
+            os.waitpid(self.pid, 0)
+            return
         answer, ended = self._wait()
-        if started and (answer is None or answer[0] != "ok"):
+        if answer is None or answer[0] != "ok":
             log.warning("%s: not made: %s", self.what,
                         ended if answer is None else answer[2].strip().splitlines()[-1])
 
@@ -149,6 +155,13 @@ class ForkedCall:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _ended(status: int) -> str:
+    """How a child ended, from its wait status."""
+    if os.WIFSIGNALED(status):
+        return f"was ended by signal {os.WTERMSIG(status)}"
+    return f"exited with status {os.WEXITSTATUS(status)}"
 
 
 def _child(task_r: int, answer_w: int, prepare) -> None:

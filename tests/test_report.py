@@ -127,8 +127,8 @@ def test_figure8_has_every_panel_curve_label_and_legend():
     legends = [[t.get_text() for t in a.get_legend().get_texts()] if a.get_legend() else None
                for a in panels]
     band = ["start-up, not judged (< 10 s)", "paper's claim: 4 mm"]
-    assert legends == [["reference $z_d$", "tracked point $z$"], None, band, band,
-                       [r"$\tau_R$", r"$\tau_L$"], list(WHEELS),
+    assert legends == [["reference z_d", "tracked point z"], None, band, band,
+                       ["τ_R", "τ_L"], list(WHEELS),
                        [*WHEELS, "friction limit (slip above)"],
                        [f"N {w}" for w in WHEELS] + ["lift-off"]]
     assert fig.get_suptitle() == ("duct cleaning: preset 'reproduction', engine compiled, RK4, "
@@ -151,6 +151,15 @@ def test_figure8_has_every_panel_curve_label_and_legend():
         (zoom,) = axes.child_axes
         assert len(zoom.get_lines()) == 1 and zoom.texts[0].get_text().startswith(
             "after 10 s: max ")
+    fig.canvas.draw()  # the tick labels are made when drawn
+    texts = [t.get_text() for t in fig.findobj(lambda artist: hasattr(artist, "get_text"))]
+    assert len(texts) > 100 and not any("$" in text for text in texts)  # no mathtext
+    for axes in [*panels, *panels[2].child_axes]:  # no tick is made outside the view
+        for axis in (axes.xaxis, axes.yaxis):
+            if axis.get_scale() == "linear":
+                low, high = sorted(axis.get_view_interval())
+                ticks = [tick.get_loc() for tick in axis.get_major_ticks()]
+                assert len(ticks) >= 2 and all(low <= v <= high for v in ticks), ticks
     log_axis = panels[6].yaxis
     assert log_axis.get_scale() == "log"
     assert len(log_axis.get_minor_locator().tick_values(1e-3, 10.0)) == 0

@@ -27,6 +27,9 @@ def _figure(figsize):
     return fig
 
 
+# figure8's text is plain, no mathtext (building its parser alone costs a warm run about
+# 0.07 s): symbols as 'z_d', 'τ_R', decades in Unicode superscripts (decade_label)
+
 #: titles at the top of their axes as given, not moved above decorations found by measuring
 #: every tick label (which none of these axes has above it); legends where "best" put them,
 #: given, not searched over every plotted point
@@ -158,9 +161,9 @@ def _figure8(result, tau_limit, transient, summary):
     a = ax[0, 0]
     every = max(1, len(t) // (2 * PLOT_POINTS))  # smooth paths: every k-th point is exact
     a.plot(result["reference.zd[1]"][::every], result["reference.zd[2]"][::every], "k--", lw=1,
-           label="reference $z_d$")
+           label="reference z_d")
     a.plot(result["platform.z[1]"][::every], result["platform.z[2]"][::every], "C0", lw=1.2,
-           label="tracked point $z$")
+           label="tracked point z")
     a.set_xlabel("X [m]"), a.set_ylabel("Y [m]"), a.set_title("(a) path")
     a.legend(loc="upper left")
     a.axis("equal")
@@ -185,8 +188,8 @@ def _figure8(result, tau_limit, transient, summary):
             zoom.grid(True, alpha=0.3)
         a.legend(fontsize=7, loc="lower left")
     a = ax[2, 0]
-    a.plot(*envelope(t, result["motor.tau[1]"]), "C0", lw=0.8, label=r"$\tau_R$")
-    a.plot(*envelope(t, result["motor.tau[2]"]), "C1", lw=0.8, label=r"$\tau_L$")
+    a.plot(*envelope(t, result["motor.tau[1]"]), "C0", lw=0.8, label="τ_R")
+    a.plot(*envelope(t, result["motor.tau[2]"]), "C1", lw=0.8, label="τ_L")
     for sign in (1, -1):
         a.axhline(sign * tau_limit, color="k", ls=":", lw=1)
     a.set_ylabel("wheel torque [N m]"), a.set_title("(e) side torques, dotted: limit")
@@ -229,7 +232,26 @@ def _figure8(result, tau_limit, transient, summary):
     # fixed margins: tight_layout would lay every tick label out once more (a second draw)
     fig.subplots_adjust(left=0.07, right=0.985, bottom=0.04,
                         top=0.87 if status != "ok" else 0.94, hspace=0.42, wspace=0.2)
+    for a in [*ax.ravel(), *(c for a in ax.ravel() for c in a.child_axes)]:
+        for axis in (a.xaxis, a.yaxis):
+            if axis.get_scale() == "linear":
+                axis.set_major_locator(_in_view_locator())
     return fig
+
+
+def _in_view_locator():
+    """matplotlib's default tick locator, without the ticks outside the view it adds at
+    each end (made, laid out and never drawn: a tick costs about 2 ms to draw the figure)."""
+    from matplotlib.ticker import AutoLocator
+
+    class InView(AutoLocator):
+        def tick_values(self, vmin, vmax):
+            ticks = super().tick_values(vmin, vmax)
+            low, high = min(vmin, vmax), max(vmin, vmax)
+            slack = 1e-10 * (high - low)  # a tick at the view's very end is in it
+            return ticks[(ticks >= low - slack) & (ticks <= high + slack)]
+
+    return InView()
 
 
 _SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076"
