@@ -49,16 +49,17 @@ class QuietBar:
         self.total, self.n = total, 0
 
     def update(self, n: float = 1) -> None:
+        """Count ``n`` more units."""
         self.n += n
 
     def set_description_str(self, desc: str = "", refresh: bool = True) -> None:
-        pass
+        """Nothing to name: not drawn."""
 
     def refresh(self) -> None:
-        pass
+        """Nothing to redraw."""
 
     def close(self) -> None:
-        pass
+        """Nothing to close."""
 
     def __enter__(self):
         return self

@@ -84,7 +84,10 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     'atol': ...}``): options of the compiled engine (:class:`fmu.compiled.CompiledEngine`),
     the load sweep's runs too; the summary's ``solver`` and ``events`` say what ran (RK4 at
     fixed steps by default), and the figure's title. ``figure`` False: no figure8.png (its
-    drawing is most of a warm run's time; the load sweep's figure is still drawn).
+    drawing is most of a warm run's time; the load sweep's figure is still drawn). On Linux
+    figure8.png is drawn by a child process forked before the run (:mod:`cosim.forked`: it
+    imports matplotlib meanwhile); this call returns once it is written, and raises its error
+    after results.csv and summary.json are written.
     """
     clock = check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
                             wall_reaction, tracker, events, solver)
