@@ -120,12 +120,17 @@ class ForkedCall:
         if self._done:
             raise RuntimeError(f"{self.what}: already waited for")
         self._done = True
-        data = b""
+        data, pipe = b"", None
         try:
             self._writer.join()
-            with os.fdopen(self._answer_r, "rb") as pipe:
-                data = pipe.read()
-        finally:  # reaped even when this wait is interrupted (Ctrl-C reaches the child too)
+            pipe = os.fdopen(self._answer_r, "rb")
+            data = pipe.read()
+        finally:  # reaped even when this wait is interrupted: an answer no longer read
+            # fails the child's write (it ends) instead of blocking it
+            if pipe is not None:
+                pipe.close()
+            else:
+                os.close(self._answer_r)
             _, status = os.waitpid(self.pid, 0)
         ended = _ended(status)
         try:
