@@ -68,22 +68,26 @@ print(seconds)
 
 
 class Checkout:
-    """The tree of git revision ``rev`` (``git archive``) in a temporary folder; ``run()``
-    times its ``engine`` on the duct loop in a child process, recording ``record`` (None:
-    every output): (seconds, result)."""
+    """The tree of git revision ``rev`` (``git archive``) in a temporary folder (None: this
+    working tree); ``run()`` times its ``engine`` on the duct loop in a child process,
+    recording ``record`` (None: every output): (seconds, result)."""
 
-    def __init__(self, rev: str, stop: float, engine: str = "cosim", record=tuple(RECORD)):
+    def __init__(self, rev: str | None, stop: float, engine: str = "cosim",
+                 record=tuple(RECORD)):
         root = Path(__file__).resolve().parent.parent
         self._tmp = tempfile.TemporaryDirectory(prefix="sk_before_")
         self.folder, self.stop = Path(self._tmp.name), stop
         self.engine, self.record = engine, list(record or ())
+        if rev is None:  # this working tree, timed in a child process as the other
+            self.folder = root
+            return
         archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True,
                                  check=True).stdout
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(self.folder, filter="data")
 
     def __call__(self):
-        out = self.folder / "result.npy"
+        out = Path(self._tmp.name) / "result.npy"  # not in the tree timed
         env = dict(os.environ, PYTHONPATH=str(self.folder))
         proc = subprocess.run([sys.executable, "-B", "-c", _CHILD, repr(self.stop), repr(STEP),
                                str(out), self.engine, *self.record], cwd=self.folder, env=env,

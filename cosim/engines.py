@@ -400,11 +400,13 @@ class CosimEngine(PythonEngine):
 class MonolithicEngine(PythonEngine):
     """All native states in one ODE, classical RK4 with ``substeps`` per macro step.
 
-    ``fused`` (default True): each RK4 step is one generated function of the plan's pass,
-    every block's generated functions inlined (:func:`cosim.fused.fused_rk4`), or where that
-    cannot be printed each RK4 stage is one (:func:`cosim.fused.fused_stage`); both are
-    bit-identical to the per-block reference path :meth:`rates` (``fused=False``), which
-    stays the readable definition and runs again a step that fails."""
+    ``fused`` (default True): a run's macro step (RK4 step, states, output pass) is one
+    generated function of the plan's pass (:func:`cosim.fused.monolithic_macro`; with
+    substeps, each RK4 step is one, :func:`cosim.fused.fused_rk4`), every block's generated
+    functions inlined, or where that cannot be printed each RK4 stage is one
+    (:func:`cosim.fused.fused_stage`); all are bit-identical to the per-block reference path
+    :meth:`rates` (``fused=False``), which stays the readable definition and runs again a
+    step that fails."""
 
     name = "monolithic"
 
@@ -425,6 +427,7 @@ class MonolithicEngine(PythonEngine):
         self._rk4: dict = {}  # id of a Pass -> its generated whole RK4 step (None: stages)
         self._first: dict = {}  # the same, its first stage's outputs read from the buffers
         self._outputs: dict = {}  # id of a Pass's segments -> its fused output evaluation
+        self._macros: dict = {}  # id of a Pass -> its generated macro step (None: the steps)
 
     @property
     def state_spans(self) -> list:
@@ -454,13 +457,35 @@ class MonolithicEngine(PythonEngine):
 
     def stepper(self, p: Pass) -> Callable:
         """As :meth:`PythonEngine.stepper`: each step starts where the output pass before it
-        left the outputs, which the generated step's first stage reads (fused)."""
+        left the outputs, which the generated step's first stage reads (fused). Fused, the
+        whole macro step (RK4 step, states, output pass) is one generated function bound to
+        the run's parameters (:func:`cosim.fused.monolithic_macro`), which runs this step for
+        a step it cannot take."""
         advance, evaluate, segments = self._advance, self.evaluate_outputs, p.segments
 
         def step(t, h, t_end):
             advance(t, h, t_end, p, True)
             evaluate(t_end, segments)
+
+        macro = self.macro_step(p)
+        if macro is not None:
+            try:  # the run's parameters, and what the step computes of them alone
+                return macro.bind(step)
+            except Exception:  # e.g. a division by a parameter: the reference reports it
+                pass
         return step
+
+    def macro_step(self, p: Pass) -> Optional[Callable]:
+        """The generated, unbound ``macro(t, h, t_end)`` of the run's Pass ``p`` (built once
+        per Pass; :func:`cosim.fused.monolithic_macro`), or None where the steps run
+        (``fused=False``, substeps, a pass that cannot be printed)."""
+        if self._stage(p) is None:
+            return None
+        key = id(p)
+        if key not in self._macros:
+            from .fused import monolithic_macro
+            self._macros[key] = monolithic_macro(self, p, self.read_of(p))
+        return self._macros[key]
 
     def advance(self, t, h, t_end, p):
         self._advance(t, h, t_end, p, False)

@@ -22,6 +22,7 @@ generated source depends on the plan's structure only and is made once per plan 
 """
 from __future__ import annotations
 
+import ast
 import weakref
 from math import isfinite
 from typing import Callable
@@ -137,6 +138,31 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
 
     ``rates``: ``rates(t, X) -> dX/dt`` instead (a list): the first stage alone, the whole
     system's right-hand side as one straight-line function (the benchmarks' fused peer)."""
+    parts = rk4_lines(engine, p, needed, buffered, rates)
+    if parts is None:
+        return None
+    params, fixed, body, results = parts
+    comps = list(engine.components.values())
+    n = len(results)
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    lines = ["def make(comps):"]
+    lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
+    lines.append("    def step(t, X):" if rates else "    def step(t, X, h):")
+    head = [f"[{', '.join(f'X{j}' for j in range(n))}] = X" if n else "pass"]
+    body = head + params + fixed + body + [f"return [{', '.join(results)}]"]
+    # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
+    # functions of time alone at t + h/2) computed once
+    lines += ["        " + line for statement in reuse_names(simplify(body, keep=set()), set())
+              for line in statement.splitlines()]
+    lines.append("    return step")
+    return "\n".join(lines) + "\n", env
+
+
+def rk4_lines(engine, p, needed=None, buffered=False, rates=False) -> tuple | None:
+    """The parts of :func:`fused_rk4_source`'s step from (t, X{j}, h): (the lines unpacking
+    the parameters into ``_q{i}_{k}``, the lines unpacking the inputs nothing drives, the
+    stages' lines, the expressions of the new states, or of dX/dt with ``rates``); every
+    name assigned once. None where the step cannot be printed."""
     from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
 
     comps = list(engine.components.values())
@@ -145,26 +171,20 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
     n = sum(sl.stop - sl.start for sl in spans.values())
     if any(isinstance(segment, list) for segment in p.segments):
         return None  # an algebraic loop: iterated by the reference path
-    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
-    lines = ["def make(comps):"]
-    lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
-    lines.append("    def step(t, X):" if rates else "    def step(t, X, h):")
-    body = [f"[{', '.join(f'X{j}' for j in range(n))}] = X" if n else "pass"]
+    body, head_params, head_fixed = [], [], []
     params, fixed = {}, {}  # per component: the names of its parameters, of its inputs' values
-    connected = {(c.name, b) for c in comps for _, s, d, _ in engine.incoming(c.name)
-                 for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
     for i, c in enumerate(comps):
         count = len(c.block.parameter_args)
         params[c.name] = [f"_q{i}_{k}" for k in range(count)]
         if count:
-            body.append(f"[{', '.join(params[c.name])}] = c{i}.block.parameter_args")
-        fixed[c.name] = [None if (c.name, b) in connected else f"_v{i}_{b}"
-                         for b in range(len(c.u))]
+            head_params.append(f"[{', '.join(params[c.name])}] = c{i}.block.parameter_args")
+        free = free_inputs(engine, c)
+        fixed[c.name] = [f"_v{i}_{b}" if b in free else None for b in range(len(c.u))]
         if any(fixed[c.name]):  # inputs nothing drives: constant over the run
-            body.append(f"[{', '.join(v or '_' for v in fixed[c.name])}] = c{i}.u")
+            head_fixed.append(f"[{', '.join(v or '_' for v in fixed[c.name])}] = c{i}.u")
     if not rates:
         body.append(f"h2 = {HALF}")
-    taken = {"t", "X", "h", "h2", "h6"}
+    taken = {"t", "X", "h", "h2", "h6", "t_end"}
     port_of = {c.name: {i: name for name, sl in c.output_slices.items()
                         for i in range(sl.start, sl.stop)} for c in comps}
     counter = [0]
@@ -173,6 +193,30 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
         counter[0] += 1
         return f"_{what}{counter[0]}"
 
+    first: dict = {}  # buffered: (component, output index) -> its name in the first stage
+    if buffered:
+        for segment in p.segments:
+            comp, outputs = segment.component, segment.outputs
+            if needed is not None and not any((comp.name, o) in needed
+                                              for o in (outputs or comp.outputs)):
+                continue
+            i = number[comp.name]
+            fn, idx, _ = comp.output_group(outputs)
+            sl = spans.get(comp.name)
+            states = [] if sl is None else [f"X{j}" for j in range(sl.start, sl.stop)]
+            done = inline(fn, "_s_", ["t", states, [f"_s{b}" for b in range(len(comp.u))],
+                                      params[comp.name]], taken) if states else None
+            for k, a in enumerate(idx):  # an output that is a state's value: that state
+                copy = done.results[k] if done is not None else None
+                first[(i, a)] = copy if copy in states else fresh("y")
+        for i, c in enumerate(comps):
+            read = {a: first[(i, a)] for a in range(len(c.y))
+                    if (i, a) in first and first[(i, a)].startswith("_y")}
+            if 2 * len(read) >= len(c.y):  # most of the list: unpacked, cheaper than reads
+                body.append(f"[{', '.join(read.get(a, '_') for a in range(len(c.y)))}]"
+                            f" = c{i}.y")
+            else:
+                body += [f"{name} = c{i}.y[{a}]" for a, name in read.items()]
     slopes: dict = {}  # (stage, state element) -> its value's name or literal
     for k, (time, state) in enumerate(STAGES[:1] if rates else STAGES, start=1):
         tz = {"t": "t", "t + h2": "_th2", "t + h": "_th"}[time]
@@ -213,8 +257,7 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
             if buffered and k == 1:  # computed (and checked) by the output pass before
                 i = number[comp.name]
                 for a in idx:
-                    y[(comp.name, a)] = name = fresh("y")
-                    body.append(f"{name} = c{i}.y[{a}]")
+                    y[(comp.name, a)] = first[(i, a)]
                 continue
             done = inline(fn, fresh("g") + "_", [tz, xs(comp), u[comp.name],
                                                  params[comp.name]], taken)
@@ -240,18 +283,11 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
             for j, value in zip(range(sl.start, sl.stop), done.results):
                 slopes[(k, j)] = value
     if rates:
-        body.append(f"return [{', '.join(slopes[(1, j)] for j in range(n))}]")
-    else:
-        body.append(f"h6 = {SIXTH}")
-        update = [element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)]
-                                                    for m in range(1, 5)}}) for j in range(n)]
-        body.append(f"return [{', '.join(update)}]")
-    # the outputs nothing reads dropped, what repeats (the parameters' subexpressions, the
-    # functions of time alone at t + h/2) computed once
-    lines += ["        " + line for statement in reuse_names(simplify(body, keep=set()), set())
-              for line in statement.splitlines()]
-    lines.append("    return step")
-    return "\n".join(lines) + "\n", env
+        return head_params, head_fixed, body, [slopes[(1, j)] for j in range(n)]
+    body.append(f"h6 = {SIXTH}")
+    return head_params, head_fixed, body, [
+        element(UPDATE, {"x": f"X{j}", **{f"k{m}": slopes[(m, j)] for m in range(1, 5)}})
+        for j in range(n)]
 
 
 #: plan -> {what and the pass's key: (compiled source, source, names) or None}: a generated
@@ -331,27 +367,45 @@ def outputs_source(engine, p) -> tuple[str, dict] | None:
     writes them, every block's functions inlined, the values computed in the pass read from
     locals, repeated expressions computed once; ``Fallback`` if a value is not finite. None
     where it cannot be printed so (an algebraic loop, a function that cannot be inlined)."""
-    comps = list(engine.components.values())
-    number = {c.name: i for i, c in enumerate(comps)}
-    if any(isinstance(segment, list) for segment in p.segments):
+    parts = output_lines(engine, p)
+    if parts is None:
         return None
+    comps = list(engine.components.values())
     env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
     lines = ["def make(comps):"]
     lines += [f"    c{i} = comps[{i}]; u{i} = c{i}.u; y{i} = c{i}.y" for i in range(len(comps))]
     lines.append("    def outputs(t):")
-    body, values, states, checked, taken = [], {}, {}, [], {"t"}
+    lines += ["        " + line for statement in reuse_names(simplify(parts[0] + parts[1]),
+                                                             set())
+              for line in statement.splitlines()]
+    lines.append("    return outputs")
+    return "\n".join(lines) + "\n", env
+
+
+def output_lines(engine, p, states: dict | None = None, time: str = "t") -> tuple | None:
+    """The parts of :func:`outputs_source`'s pass at ``time``: (the lines unpacking the
+    parameters into ``_q{i}_{k}``, the pass's lines: inputs pulled into ``u{i}``, outputs
+    written into ``y{i}``, ``Fallback`` unless all finite); every name assigned once.
+    ``states``: {component name: the names of its states} (None: read from ``c{i}.x``).
+    None where the pass cannot be printed."""
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    if any(isinstance(segment, list) for segment in p.segments):
+        return None
+    head, body, values, checked, taken = [], [], {}, [], {"t", "t_end"}
+    states = dict(states or {})
     counter = iter(range(1 << 30))
     for i, c in enumerate(comps):
         if c.block.parameter_args:
-            body.append(f"[{', '.join(f'_q{i}_{k}' for k in range(len(c.block.parameter_args)))}]"
+            head.append(f"[{', '.join(f'_q{i}_{k}' for k in range(len(c.block.parameter_args)))}]"
                         f" = c{i}.block.parameter_args")
     for segment in p.segments:
         comp = segment.component
         i = number[comp.name]
-        us = []
-        for b in range(len(comp.u)):
-            us.append(f"_v{i}_{b}")
-        body.append(f"[{', '.join(us)}] = u{i}" if us else "pass")
+        free = free_inputs(engine, comp)
+        us = [f"_v{i}_{b}" if b in free else None for b in range(len(comp.u))]
+        if free:  # the inputs nothing drives, read as they are
+            body.append(f"[{', '.join(v or '_' for v in us)}] = u{i}")
         for src, s, d, linear in engine.incoming(comp.name):
             j = number[src.name]
             for a, b in transfer_pairs(s, d):
@@ -366,7 +420,7 @@ def outputs_source(engine, p) -> tuple[str, dict] | None:
             if states[comp.name]:
                 body.append(f"[{', '.join(states[comp.name])}] = c{i}.x")
         fn, idx, _ = comp.output_group(segment.outputs)
-        done = inline(fn, f"_g{next(counter)}_", ["t", states[comp.name], us,
+        done = inline(fn, f"_g{next(counter)}_", [time, states[comp.name], us,
                                                   [f"_q{i}_{k}" for k in
                                                    range(len(comp.block.parameter_args))]],
                       taken)
@@ -380,10 +434,7 @@ def outputs_source(engine, p) -> tuple[str, dict] | None:
                 checked.append(value)
     if checked:
         body.append(f"if not isfinite({' + '.join(checked)}): raise Fallback")
-    lines += ["        " + line for statement in reuse_names(simplify(body), set())
-              for line in statement.splitlines()]
-    lines.append("    return outputs")
-    return "\n".join(lines) + "\n", env
+    return head, body
 
 
 def fused_outputs(engine, p, key=None):
@@ -418,6 +469,146 @@ def fused_outputs(engine, p, key=None):
     outputs.source = source
     return outputs
 
+
+
+# -- the monolithic engine's macro step ---------------------------------------------------------
+def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
+    """(source of ``make(comps, reference) -> macro(t, h, t_end)``, the names it needs): a run's
+    whole macro step of the MonolithicEngine ``engine`` (one RK4 step) for its bound Pass
+    ``p``, as its :meth:`~cosim.engines.MonolithicEngine.stepper` does it: the buffered RK4
+    step of :func:`fused_rk4_source` from the blocks' states, the new states written into the
+    blocks, then the output pass at ``t_end`` of :func:`outputs_source` reading them. The same
+    operations on the same values: the same bits.
+
+    ``macro.bind(fallback)`` (returning it) reads the run's parameters and computes what the
+    step and the pass compute of them alone, once per run (:func:`cosim.inline.hoist`).
+    A step that raises or ends non-finite leaves the states as they were and runs
+    ``fallback(t, h, t_end)`` (the engine's step, which reports it); an output pass that
+    raises runs ``reference(t_end, p.segments)``. None if the engine substeps, has no state,
+    or the step or the pass cannot be printed."""
+    spans = engine.state_spans
+    if engine.substeps != 1 or not spans:
+        return None
+    step = rk4_lines(engine, p, engine.plan.connected, buffered=True)
+    if step is None:
+        return None
+    params, fixed, body, results = step
+    new = [f"_n{j}" for j in range(len(results))]
+    comps = list(engine.components.values())
+    number = {c.name: i for i, c in enumerate(comps)}
+    passed = output_lines(engine, p, {c.name: new[sl.start:sl.stop] for c, sl in spans},
+                          "t_end")
+    if passed is None:
+        return None
+    constant = {f"_q{i}_{k}" for i, c in enumerate(comps)
+                for k in range(len(c.block.parameter_args))}
+    count = iter(range(1 << 30))
+
+    def once(lines: list, fixed: set) -> tuple[list, list]:
+        """(lines left, lines moved to bind): what repeats computed once, what reads only
+        the parameters moved out, the rest renamed to reuse dead names."""
+        kept, moved = hoist(lines, constant, lambda: f"_k{next(count)}")
+        kept, fixed_values = finite_checks(kept, constant)
+        if fixed_values:  # a value fixed for the run checked once: bind fails if it is not
+            moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
+        return [line for st in reuse_names(kept, fixed) for line in st.splitlines()], moved
+
+    unpack = [f"[{', '.join(f'X{j}' for j in range(sl.start, sl.stop))}] = c{number[c.name]}.x"
+              for c, sl in spans]
+    stepped = simplify(unpack + fixed + body + [f"_n{j} = {r}" for j, r in zip(range(len(new)),
+                                                                             results)]
+                       + [f"if not isfinite({' + '.join(new)}): raise Fallback"], keep=set(),
+                       exported=frozenset(new))
+    step_lines, moved = once(stepped, set(new))
+    pass_lines, moved_too = once(simplify(passed[1]), set(new))
+    cells = sorted(constant) + [n for i in range(len(comps)) for n in (f"u{i}", f"y{i}")] + \
+        ["fallback"]
+    lines = ["def make(comps, reference):"]
+    lines += [f"    c{i} = comps[{i}]" for i in range(len(comps))]
+    lines += bind_head(cells, "bind(ours)")
+    lines.append("        fallback = ours")
+    lines += [f"        u{i} = c{i}.u; y{i} = c{i}.y" for i in range(len(comps))]
+    lines += ["        " + line for line in params + moved + moved_too]
+    lines.append("        return macro")
+    lines.append("    def macro(t, h, t_end):")
+    lines.append("        try:")
+    lines += ["            " + line for line in step_lines]
+    lines.append("        except Exception:  # the engine's step runs it again and reports it")
+    lines.append("            return fallback(t, h, t_end)")
+    lines += [f"        c{number[c.name]}.x = [{', '.join(new[sl.start:sl.stop])}]"
+              for c, sl in spans]
+    if pass_lines:
+        lines.append("        try:")
+        lines += ["            " + line for line in pass_lines]
+        lines.append("        except Exception:  # the reference evaluates it again, reports it")
+        lines.append("            reference(t_end, segments)")
+    lines.append("    macro.bind = bind")
+    lines.append("    return macro")
+    env: dict = dict(MATH, isfinite=isfinite, Fallback=Fallback)
+    return "\n".join(lines) + "\n", env
+
+
+def bind_head(cells: list, signature: str) -> list:
+    """Lines of a generated ``make``: its closure's ``cells`` (None until bound), then the
+    head of its ``def {signature}`` declaring them nonlocal (the values a run binds, read
+    by the generated step as fast as its locals)."""
+    rows = [cells[k:k + 8] for k in range(0, len(cells), 8)]
+    return [f"    {' = '.join(row)} = None" for row in rows] + [f"    def {signature}:"] + \
+        [f"        nonlocal {', '.join(row)}" for row in rows]
+
+
+def finite_checks(lines: list, constant: set) -> tuple[list, list]:
+    """(``lines`` with each check ``if not isfinite(a + b + ...): raise Fallback`` reading
+    every value once and none of ``constant``, the names of ``constant`` they read): a
+    value read twice (two outputs with one value) or fixed for the run need not be summed
+    at every step. A check left with nothing to read is dropped."""
+    out, fixed = [], []
+    for line in lines:
+        node = ast.parse(line).body[0]
+        test = node.test if isinstance(node, ast.If) else None
+        call = test.operand if isinstance(test, ast.UnaryOp) and \
+            isinstance(test.op, ast.Not) else None
+        if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and
+                call.func.id == "isfinite" and len(call.args) == 1):
+            out.append(line)
+            continue
+        terms, stack = [], [call.args[0]]
+        while stack:  # a + b + c: the names of the sum, in order
+            n = stack.pop()
+            if isinstance(n, ast.BinOp) and isinstance(n.op, ast.Add):
+                stack += [n.right, n.left]
+            else:
+                terms.append(n)
+        if not all(isinstance(n, ast.Name) for n in terms):
+            out.append(line)
+            continue
+        names = list(dict.fromkeys(n.id for n in terms))
+        fixed += [n for n in names if n in constant and n not in fixed]
+        names = [n for n in names if n not in constant]
+        if names:
+            out.append(f"if not isfinite({' + '.join(names)}): raise Fallback")
+    return out, fixed
+
+
+def monolithic_macro(engine, p, key=None):
+    """``macro(t, h, t_end)`` of the run's Pass ``p`` (:func:`monolithic_macro_source`), not
+    yet bound (``macro.bind(fallback)``); None if it cannot be printed. ``key``: what
+    identifies ``p`` among the plan's passes (None: not shared)."""
+    if key is None:
+        found = monolithic_macro_source(engine, p)
+        found = None if found is None else (compile(found[0], "<monolithic macro step>",
+                                                     "exec"), *found)
+    else:
+        found = _compiled(engine, ("monolithic macro", key, engine.substeps),
+                          lambda: monolithic_macro_source(engine, p), "monolithic macro step")
+    if found is None:
+        return None
+    code, source, env = found
+    namespace = dict(env, segments=p.segments)
+    exec(code, namespace)
+    macro = namespace["make"](list(engine.components.values()), engine.reference_outputs)
+    macro.source = source
+    return macro
 
 
 # -- the co-simulation engine's Gauss-Seidel macro step ----------------------------------------
@@ -461,7 +652,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     taken = {"t", "h", "t_end", "x", "z", "v", "dt", "k", "pull", "step", "refresh",
              "evaluate", "iterate"}
     fresh = iter(range(1 << 30))
-    free = {c.name: _free_inputs(engine, c) for c in comps if c.name in native}
+    free = {c.name: free_inputs(engine, c) for c in comps if c.name in native}
 
     def pulled(comp) -> tuple[list, list]:
         """(lines of comp's pull, the names of its input values): the values read from the
@@ -499,6 +690,9 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         heading), what they compute of the parameters alone moved to bind, the rest renamed
         to reuse dead names."""
         kept, moved = hoist(simplify(lines), constant, lambda: f"_k{next(hoisted)}")
+        kept, fixed_values = finite_checks(kept, constant)
+        if fixed_values:  # a value fixed for the run checked once: bind fails if it is not
+            moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
         bound.extend(moved)
         return [line for statement in reuse_names(kept, set()) for line in statement.splitlines()]
 
@@ -615,11 +809,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
 
     lines += [f"    G{k} = groups[{k}]" for k in range(len(groups))]
     cells = sorted(constant) + [n for i in range(len(comps)) for n in (f"u{i}", f"y{i}")]
-    for k in range(0, len(cells), 8):
-        lines.append(f"    {' = '.join(cells[k:k + 8])} = None")
-    lines.append("    def bind():")
-    for k in range(0, len(cells), 8):
-        lines.append(f"        nonlocal {', '.join(cells[k:k + 8])}")
+    lines += bind_head(cells, "bind()")
     lines += ["        " + line for line in head + bound] + ["        return macro"]
     lines.append("    def macro(t, h, t_end):")
     lines += ["        " + line for line in body]
@@ -629,7 +819,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     return "\n".join(lines) + "\n", env
 
 
-def _free_inputs(engine, comp) -> set:
+def free_inputs(engine, comp) -> set:
     """The input elements of ``comp`` no transfer writes."""
     driven = {b for _, _, d, _ in engine.incoming(comp.name)
               for b in ((d,) if isinstance(d, int) else range(d.start, d.stop))}
@@ -726,5 +916,5 @@ def _group_at(p, where: tuple):
 
 
 __all__ = ["fused_stage", "fused_outputs", "fused_stage_source", "fused_rk4",
-           "fused_rk4_source", "outputs_source", "fused_macro_step",
-           "macro_step_source", "pull_lines", "transfer_pairs", "Fallback"]
+           "fused_rk4_source", "outputs_source", "monolithic_macro", "monolithic_macro_source",
+           "fused_macro_step", "macro_step_source", "pull_lines", "transfer_pairs", "Fallback"]

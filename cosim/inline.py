@@ -145,7 +145,8 @@ def inline(fn, prefix: str, args: list, taken: set, ssa: bool = True) -> Optiona
 def simplify(lines: list, keep: Optional[set] = None, exported: frozenset = frozenset()) -> list:
     """Straight-line ``lines`` (unindented; every ``name = expression`` assigned once) with a
     repeated expression of the same values computed once (its later names read the first;
-    a name of ``exported``, read after the lines, is then a copy of the first) and, if
+    a name of ``exported``, read after the lines, is then a copy of the first), a copy of a
+    name replaced by that name and, if
     ``keep`` is given, the assignments nothing reads dropped (``keep``: names read after the
     lines). Exact: the expressions are pure (arithmetic, comparisons, conditional
     expressions, math functions) and IEEE arithmetic is deterministic, so a repetition gives
@@ -165,6 +166,9 @@ def simplify(lines: list, keep: Optional[set] = None, exported: frozenset = froz
         if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
                 isinstance(node.targets[0], ast.Name):
             value = Alias().visit(node.value)
+            if isinstance(value, ast.Name) and node.targets[0].id not in exported:
+                alias[node.targets[0].id] = value.id  # a copy: its readers read the original
+                continue
             key = ast.dump(value) if _pure(value) else None  # a buffer's element may change
             first = seen.get(key) if key is not None else None
             if first is not None:
@@ -264,7 +268,11 @@ def hoist(lines: list, constant: set, name) -> tuple[list, list]:
     whose value reads only names of ``constant`` (the parameters, and what is moved before
     it) and math functions is moved out, to be computed once where the constants are set,
     its target renamed ``name()`` (a fresh unique name, added to ``constant``). A name
-    assigned more than once in ``lines`` stays. The same operations on the same values."""
+    assigned more than once in ``lines`` stays. In what stays, a subexpression reading only
+    such names (a whole node of the expression's tree: ``(p * q) * x`` has ``p * q``,
+    ``p * (q * x)`` has none) is moved out likewise, each distinct one once. The same
+    operations on the same values; what a branch not taken would compute is computed too
+    (an exception there is the caller's to handle where the constants are set)."""
     nodes = [ast.parse(line).body[0] for line in lines]
     count: dict = {}
     for node in nodes:
@@ -280,19 +288,39 @@ def hoist(lines: list, constant: set, name) -> tuple[list, list]:
                 return ast.copy_location(ast.Name(renamed[n.id], ast.Load()), n)
             return n
 
+    def fixed(node) -> bool:  # reads only constants and math functions
+        return _pure(node) and all(n.id in constant or n.id in MATH for n in ast.walk(node)
+                                   if isinstance(n, ast.Name))
+
+    lifted: dict = {}  # a subexpression moved out (its dump) -> its name
+
+    class Lift(ast.NodeTransformer):
+        def visit(self, n):
+            if isinstance(n, ast.expr) and not isinstance(n, (ast.Name, ast.Constant)) and \
+                    any(isinstance(m, ast.Name) for m in ast.walk(n)) and fixed(n):
+                key = ast.dump(n)
+                if key not in lifted:
+                    lifted[key] = name()
+                    constant.add(lifted[key])
+                    moved.append(f"{lifted[key]} = {ast.unparse(n)}")
+                return ast.copy_location(ast.Name(lifted[key], ast.Load()), n)
+            return super().visit(n)
+
     kept, moved = [], []
     for node in nodes:
         node = Rename().visit(node)
         if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
                 isinstance(node.targets[0], ast.Name) and count[node.targets[0].id] == 1 and \
-                _pure(node.value) and all(
-                    n.id in constant or n.id in MATH for n in ast.walk(node.value)
-                    if isinstance(n, ast.Name)):
+                fixed(node.value):
             new = name()
             renamed[node.targets[0].id] = new
             constant.add(new)
             moved.append(f"{new} = {ast.unparse(node.value)}")
             continue
+        if isinstance(node, ast.Assign):
+            node.value = Lift().visit(node.value)
+        else:
+            node = Lift().visit(node)
         kept.append(ast.unparse(node))
     return kept, moved  # one statement each
 

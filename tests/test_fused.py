@@ -5,6 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import sympy as sp
+
+from blocks.block import Block
 from blocks.library import PI
 from blocks.rk4 import rk4_step
 from cosim.duct.scenarios import duct_cleaning
@@ -83,3 +86,92 @@ def test_a_non_finite_stage_fails_as_the_reference_path():
         errors.append(info.value)
     assert str(errors[0]) == str(errors[1]) and errors[0].time == errors[1].time
     assert_identical(errors[0].result, errors[1].result)
+
+
+def test_a_run_steps_by_the_generated_macro_step_bit_for_bit():
+    """The run's whole macro step (RK4 step, states, output pass; the parameters' part
+    computed once per run) is one generated function; one macro step from states off the
+    trajectory equals the reference's step and output pass: states and outputs."""
+    system = duct_cleaning("reproduction")
+    engine = MonolithicEngine(system)
+    p = engine.bound(engine.plan.connected)
+    engine.run(0.0, 0.01, 1e-3, 1e-3)
+    reference = MonolithicEngine(system, fused=False)
+    stepped = engine.stepper(p)
+    assert stepped.__name__ == "macro" and "tanh(" in stepped.source
+    assert "_k0 = " in stepped.source  # what the parameters alone give: computed in bind
+    comps = list(system.components.values())
+    X0 = [v for c in engine.blocks for v in c.x]
+    rng = np.random.default_rng(5)
+    for t in np.linspace(0.0, 8.0, 21):
+        t = float(t)
+        X = [v * (1 + 0.1 * rng.standard_normal()) for v in X0]
+        results = []
+        for e, step in ((engine, stepped), (reference, reference.stepper(p))):
+            for c in comps:  # the generated code writes y behind evaluate's memo (as a run)
+                c.forget()
+            e.set_states(X)
+            e.reference_outputs(t, p.segments)  # where the output pass before leaves them
+            step(t, 1e-3, t + 1e-3)
+            # (not the inputs: one pulled before its source's group in the pass reads the
+            # buffer, which the reference's stages wrote and the generated step does not; no
+            # output reads such an input, the derivatives pull it again: p.stale)
+            results.append(([list(c.x) for c in comps], [list(c.y) for c in comps]))
+        assert results[0] == results[1], t
+
+
+def test_a_step_that_cannot_run_fails_as_the_reference_path():
+    """m = 0: a division by zero in the step (or where the macro step computes what the
+    parameters alone give): the same error as the reference path."""
+    s = System("msd_zero_mass")
+    s.add(MassSpringDamper("msd", m=0.0))
+    s.set_input("msd.F", 1.0)
+    errors = []
+    for fused in (True, False):
+        with pytest.raises(Exception) as info:
+            MonolithicEngine(s, fused=fused).run(0.0, 0.1, 1e-3)
+        errors.append(info.value)
+    assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
+
+
+class RootDecay(Block):
+    """x' = -sqrt(k) x: sqrt(k) reads the parameter alone (computed once per run by the
+    macro step's bind); k < 0 makes it raise there."""
+
+    def declare(self, eq):
+        k = eq.parameter("k", 4.0, "1/s^2")
+        x = eq.state("x", 1, "1", start=1.0)
+        eq.der(x, -sp.sqrt(k) * x)
+        eq.output("y", x, "1")
+
+
+def test_a_parameter_the_run_cannot_bind_fails_as_the_reference_path():
+    good = System("root_decay")
+    good.add(RootDecay("d"))
+    engine = MonolithicEngine(good)
+    p = engine.bound(engine.plan.connected | {("d", "y")})
+    assert "sqrt(_q0_0)" in engine.macro_step(p).source.split("def macro")[0]  # in bind
+    fused, reference = both(good, 0.0, 1.0, 1e-2)
+    assert_identical(fused, reference)
+    z = -2.0 * 1e-2  # RK4 on x' = -2 x: x_n = R(z)^n, R the method's stability polynomial
+    assert fused["d.y"][-1] == pytest.approx((1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24) ** 100,
+                                             rel=1e-12)
+    bad = System("root_decay_negative")
+    bad.add(RootDecay("d", k=-1.0))
+    errors = []
+    for f in (True, False):
+        with pytest.raises(Exception) as info:
+            MonolithicEngine(bad, fused=f).run(0.0, 1.0, 1e-2)
+        errors.append(info.value)
+    assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
+    assert "d" in str(errors[0])
+
+
+def test_finite_checks_sum_each_value_once_and_no_constant():
+    from cosim.fused import finite_checks
+    lines = ["a = x + 1", "if not isfinite(a + b + a + K0 + K0):\n    raise Fallback",
+             "if not isfinite(K1):\n    raise Fallback", "if not isfinite(sum(v)): raise Fallback"]
+    out, fixed = finite_checks(lines, {"K0", "K1"})
+    assert out == ["a = x + 1", "if not isfinite(a + b): raise Fallback",
+                   "if not isfinite(sum(v)): raise Fallback"]  # a call: left as it is
+    assert fixed == ["K0", "K1"]  # checked once, where the constants are computed

@@ -80,3 +80,26 @@ def test_hoist_moves_what_reads_only_constants():
     assert moved == ["K0 = 1 / p", "K1 = sqrt(K0) + q"]
     assert kept == ["b = x * K0", "a2 = x", "a2 = a2 + K1", "d = y[0] * p"]
     assert constant == {"p", "q", "K0", "K1"}
+
+
+def test_hoist_moves_a_subexpression_of_constants_once_and_keeps_the_bits():
+    # ((p * q) * x) has the node p * q; p * (q * x) has no node of constants alone
+    lines = ["a = p * q * x + sqrt(p) * x", "b = p * (q * x)", "c = x if x > 0 else p * q",
+             "d = p * q * x"]
+    names = iter(["K0", "K1", "K2"])
+    kept, moved = hoist(lines, {"p", "q"}, lambda: next(names))
+    assert moved == ["K0 = p * q", "K1 = sqrt(p)"]  # each distinct one once
+    assert kept == ["a = K0 * x + K1 * x", "b = p * (q * x)", "c = x if x > 0 else K0",
+                    "d = K0 * x"]
+    for x in (0.3, -1.7, 1e-300):
+        env = {"p": 0.1, "q": 3.0, "x": x, "sqrt": math.sqrt}
+        before, after = run(lines, dict(env)), run(moved + kept, dict(env))
+        assert all(before[k] == after[k] for k in "abcd")  # the same operations: the same bits
+
+
+def test_simplify_replaces_a_copy_by_its_original():
+    out = simplify(["a = x * 2.0", "b = a", "c = b + 1.0", "r = [b, c]"], keep={"r"})
+    assert out == ["a = x * 2.0", "c = a + 1.0", "r = [a, c]"]
+    # an exported copy stays, as a copy (read after the lines)
+    assert simplify(["a = x * 2.0", "b = a"], exported=frozenset({"b"})) == \
+        ["a = x * 2.0", "b = a"]

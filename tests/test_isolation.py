@@ -595,8 +595,9 @@ def _session_processes(sid: int) -> list:
 def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "sweep"
     # enough runs that many are left when the bar appears (after cosim.progress.DELAY): a run
-    # takes ~0.1 s, so 48 could all finish first on a quiet machine; the rest are never run
-    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:400", "--stop", 1, "--transient", 0.5,
+    # of 1 s took ~0.04 s (the generated macro step), and 400 of them could end before the
+    # interrupt did; of 3 s, the rest are never run
+    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:400", "--stop", 3, "--transient", 0.5,
                      "--engine", "cosim", "--workers", 2, "--batch-size", 1], out)
     run.interrupt_after(2, group=True)
     err = run.finish()
