@@ -37,6 +37,9 @@ HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
 #: the runtime of nested FMUs (with the platform layer it loads their binaries through)
 NEST_FILES = (nesting.NEST_SOURCE, "sk_dynlib.h")
 LOG_CATEGORIES = (("logStatusError", "errors: wrong call sequence, bad values, NaN/inf"),
+                  ("logStatusWarning", "notices of a setting the FMU does not use (a tolerance "
+                                       "given to a fixed-step RK4 FMU), status OK, logging on "
+                                       "or off"),
                   ("logCalls", "every FMI call (when logging is on)"))
 
 
@@ -270,8 +273,11 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
     cats = ET.SubElement(root, "LogCategories")
     for name, desc in LOG_CATEGORIES:
         ET.SubElement(cats, "Category", name=name, description=desc)
+    # a DOPRI5 FMU's exported rtol is the tolerance an importer passes by default (fmpy does);
+    # an RK4 FMU has none to offer (it would ignore it)
+    tolerance = {"tolerance": _num(solver["rtol"])} if solver["method"] == "dopri5" else {}
     ET.SubElement(root, "DefaultExperiment", startTime=_num(start_time), stopTime=_num(stop_time),
-                  stepSize=_num(model.step))
+                  **tolerance, stepSize=_num(model.step))
     mv = ET.SubElement(root, "ModelVariables")
     for vr, v in enumerate(model.variables):
         if fmi_version == 2 and v.causality == INDEPENDENT:

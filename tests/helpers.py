@@ -95,6 +95,55 @@ def fmpy_run_of_the_exported_loop_matches_compiled(loop, names, path, stop=2.0, 
     return reference
 
 
+#: FMI 2.0 messages reach Python through fmpy's native proxy (it formats the printf arguments),
+#: which holds ONE logger for the whole process: ``simulate_fmu(logger=f)`` points it at a
+#: ctypes thunk that dies with that call, and the next FMI 2.0 message of any FMU calls a
+#: dangling pointer (a crash). :func:`simulate_logged` points it at thunks that live as long
+#: as the process: a collector during its call, fmpy's printer after (:func:`pin_fmi2_printer`,
+#: also for a test calling an FMI 2.0 FMU through fmpy's default callbacks).
+_FMI2_LOG = {"sink": None}
+
+
+def pin_fmi2_printer():
+    """Point fmpy's FMI 2.0 logging proxy at fmpy's printer, in a thunk that never dies."""
+    _pin_fmi2_logger(collect=False)
+
+
+def _pin_fmi2_logger(collect: bool):
+    from ctypes import byref
+
+    from fmpy.fmi1 import printLogMessage
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.logging import addLoggerProxy
+    if "pin" not in _FMI2_LOG:
+        def collector(component, instance, status, category, message):
+            _FMI2_LOG["sink"].append((status, category.decode(), message.decode()))
+        _FMI2_LOG.update(pin=fmi2CallbackFunctions(),
+                         collect=fmi2CallbackLoggerTYPE(collector),
+                         print=fmi2CallbackLoggerTYPE(printLogMessage))
+    pin = _FMI2_LOG["pin"]
+    pin.logger = _FMI2_LOG["collect" if collect else "print"]
+    addLoggerProxy(byref(pin))  # the proxy's logger := pin.logger (pin.logger := the proxy)
+
+
+def simulate_logged(path, messages: list, **kwargs):
+    """``fmpy.simulate_fmu(path, **kwargs)`` (FMI 2.0 or 3.0), appending each message the
+    FMU logs to ``messages`` as (status, category, text), also when the call raises."""
+    import fmpy
+    md = kwargs.get("model_description") or fmpy.read_model_description(str(path))
+    if md.fmiVersion != "2.0":
+        return fmpy.simulate_fmu(str(path), logger=lambda env, status, category, text:
+                                 messages.append((status, category.decode(), text.decode())),
+                                 **kwargs)
+    _FMI2_LOG["sink"] = messages
+    _pin_fmi2_logger(collect=True)
+    try:
+        return fmpy.simulate_fmu(str(path), **kwargs)
+    finally:
+        pin_fmi2_printer()
+        _FMI2_LOG["sink"] = None
+
+
 def run_cli(capsys, *argv):
     """``cosim.cli.main(argv)`` as the shell sees it: (exit code, stdout, stderr); argparse's
     own errors (SystemExit) give their code too. Arguments may be paths or numbers."""

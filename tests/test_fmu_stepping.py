@@ -11,7 +11,6 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 import zipfile
 
-import fmpy
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
@@ -21,7 +20,7 @@ from cosim.duct.scenarios import duct_cleaning
 from cosim.system import System
 from fmu.codegen import ExportError
 from fmu.export import export
-from helpers import run_cli
+from helpers import run_cli, simulate_logged
 from test_event_landing import Decay, exact, square_system
 
 pytestmark = [pytest.mark.needs_cc, pytest.mark.usefixtures("fresh_engine_cache")]
@@ -31,14 +30,11 @@ OPTIONS = {"land": ("land", None), "dopri5": (None, "dopri5"),
 
 
 def run_fmu(path, stop, h, names, **kwargs):
-    """fmpy's co-simulation of ``path``, a row every h; fails on a warning or error logged."""
+    """fmpy's co-simulation of ``path``, a row every h; fails on a message logged (FMI 2.0
+    and 3.0)."""
     messages = []
-
-    def logger(component, instance, status, category, message):
-        if status != 0:  # fmi2OK / fmi3OK
-            messages.append(message)
-    result = fmpy.simulate_fmu(str(path), stop_time=stop, step_size=h, output_interval=h,
-                               output=names, logger=logger, debug_logging=False, **kwargs)
+    result = simulate_logged(path, messages, stop_time=stop, step_size=h, output_interval=h,
+                             output=names, debug_logging=False, **kwargs)
     assert messages == []
     return result
 

@@ -11,9 +11,15 @@
 #include "sk_guid.h"
 #include "sk_options.h" /* how doStep integrates, chosen at export (fmu.stepping) */
 
-/* doStep's stepping rule: SK_OPT_LAND, land on the blocks' time events; SK_OPT_DOPRI5,
-   Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step) */
-static const SkStepping stepping = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
+/* doStep's stepping rule as exported: SK_OPT_LAND, land on the blocks' time events;
+   SK_OPT_DOPRI5, Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step).
+   An instance steps by its own copy, whose tolerances the importer's `tolerance` replaces
+   (fmi2SetupExperiment, sk_stepping_tolerance) */
+static const SkStepping exported = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
+
+/* the log category of notices: a setting the FMU does not use (declared in the model
+   description, fmu.export LOG_CATEGORIES) */
+#define LOG_NOTICE "logStatusWarning"
 
 /* states of the FMI 2.0 co-simulation state machine (spec section 4.2.4) */
 /* S_EVENT and S_CONT: model exchange event and continuous-time modes (section 3.2.1) */
@@ -30,6 +36,7 @@ typedef struct {
     int state;
     int logging;
     int model_exchange;
+    SkStepping stepping;         /* exported, or with the importer's tolerance */
     double start_time;
 } Instance;
 
@@ -60,6 +67,15 @@ static void logf_(Instance *c, fmi2Status status, const char *category, const ch
     va_end(ap);
     /* the message goes through "%s": it may contain '%' and must not be a format */
     c->cb.logger(c->cb.componentEnvironment, c->name, status, category, "%s", text);
+}
+
+/* a notice (status fmi2OK, category LOG_NOTICE): sent whether or not debug logging is on, as
+   it tells of a setting the FMU does not use, not of its workings */
+static void notice(Instance *c, const char *fn, const char *text)
+{
+    if (c && c->cb.logger)
+        c->cb.logger(c->cb.componentEnvironment, c->name, fmi2OK, LOG_NOTICE, "%s: %s", fn,
+                     text);
 }
 
 #if SK_NFMU > 0
@@ -141,6 +157,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     c->model_exchange = fmuType == fmi2ModelExchange;
+    c->stepping = exported;
     if (!fmuGUID || strcmp(fmuGUID, SK_GUID) != 0) {
         logf_(c, fmi2Error, "logStatusError", "fmi2Instantiate: GUID %s does not match this "
               "binary's %s", fmuGUID ? fmuGUID : "(null)", SK_GUID);
@@ -177,13 +194,24 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     Instance *c = allowed(comp, "fmi2SetupExperiment", S_INSTANTIATED);
-    (void)toleranceDefined; (void)tolerance;
+    SkStepping stepping = exported;
+    int status = SK_OK;
     if (!c) return fmi2Error;
     if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
         logf_(c, fmi2Error, "logStatusError", "fmi2SetupExperiment: bad times start %g, stop %g",
               startTime, stopTime);
         return fmi2Error;
     }
+    if (toleranceDefined)
+        status = sk_stepping_tolerance(&c->m, &stepping, &exported, tolerance);
+    if (status == SK_ERROR) {
+        logf_(c, fmi2Error, "logStatusError", "fmi2SetupExperiment: instance '%s' of %s: %s",
+              c->name, SK_MODEL_NAME, c->m.msg);
+        return fmi2Error;
+    }
+    if (status == SK_NOTICE)
+        notice(c, "fmi2SetupExperiment", c->m.msg);
+    c->stepping = stepping;
     c->start_time = startTime;
     c->m.time = startTime;
     c->m.dirty = 1;
@@ -241,6 +269,7 @@ fmi2Status fmi2Reset(fmi2Component comp)
             return from_runtime(c, status, "fmi2Reset");
     }
     c->start_time = 0.0;
+    c->stepping = exported; /* until the next setupExperiment's tolerance */
     c->state = S_INSTANTIATED;
     return fmi2OK;
 }
@@ -487,9 +516,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     }
     /* DOPRI5 chooses its own steps (solver_step and max_substeps do not apply) */
     n = 1;
-    status = stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
+    status = c->stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
     if (status == SK_OK)
-        status = sk_step(&c->m, &stepping, t, h, n, t + h, SK_LEAN_STAGES);
+        status = sk_step(&c->m, &c->stepping, t, h, n, t + h, SK_LEAN_STAGES);
     return from_runtime(c, status, "fmi2DoStep");
 }
 

@@ -14,9 +14,15 @@
 #include "sk_guid.h"
 #include "sk_options.h" /* how doStep integrates, chosen at export (fmu.stepping) */
 
-/* doStep's stepping rule: SK_OPT_LAND, land on the blocks' time events; SK_OPT_DOPRI5,
-   Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step) */
-static const SkStepping stepping = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
+/* doStep's stepping rule as exported: SK_OPT_LAND, land on the blocks' time events;
+   SK_OPT_DOPRI5, Dormand-Prince 5(4) within SK_OPT_RTOL, SK_OPT_ATOL (else RK4 at solver_step).
+   An instance steps by its own copy, whose tolerances the importer's `tolerance` replaces
+   (fmi3EnterInitializationMode, sk_stepping_tolerance) */
+static const SkStepping exported = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
+
+/* the log category of notices: a setting the FMU does not use (declared in the model
+   description, fmu.export LOG_CATEGORIES) */
+#define LOG_NOTICE "logStatusWarning"
 
 /* S_EVENT, S_CONT: model exchange event and continuous-time modes */
 enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16,
@@ -34,6 +40,7 @@ typedef struct {
     int state;
     int logging;
     int model_exchange;
+    SkStepping stepping;         /* exported, or with the importer's tolerance */
 } Instance;
 
 static const char *state_name(int s)
@@ -61,6 +68,17 @@ static void logf_(Instance *c, fmi3Status status, const char *category, const ch
     vsnprintf(text, sizeof text, fmt, ap);
     va_end(ap);
     c->log(c->env, status, category, text);
+}
+
+/* a notice (status fmi3OK, category LOG_NOTICE): sent whether or not debug logging is on, as
+   it tells of a setting the FMU does not use, not of its workings */
+static void notice(Instance *c, const char *fn, const char *text)
+{
+    char line[768];
+    if (!c || !c->log)
+        return;
+    snprintf(line, sizeof line, "%s: %s", fn, text);
+    c->log(c->env, fmi3OK, LOG_NOTICE, line);
 }
 
 static Instance *allowed(fmi3Instance inst, const char *fn, int states)
@@ -144,6 +162,7 @@ static Instance *create(fmi3String instanceName, fmi3String instantiationToken,
     c->log = logMessage;
     snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "?");
     c->logging = loggingOn ? 1 : 0;
+    c->stepping = exported;
     sk_init(&c->m, 0.0);
     c->state = S_INSTANTIATED;
     return c;
@@ -234,21 +253,31 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
     Instance *c = allowed(instance, "fmi3EnterInitializationMode", S_INSTANTIATED);
-    (void)toleranceDefined; (void)tolerance;
+    SkStepping stepping = exported;
+    int status = SK_OK;
     if (!c) return fmi3Error;
     if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
         logf_(c, fmi3Error, "logStatusError", "fmi3EnterInitializationMode: bad times start "
               "%g, stop %g", startTime, stopTime);
         return fmi3Error;
     }
+    if (toleranceDefined)
+        status = sk_stepping_tolerance(&c->m, &stepping, &exported, tolerance);
+    if (status == SK_ERROR) {
+        logf_(c, fmi3Error, "logStatusError", "fmi3EnterInitializationMode: instance '%s' of "
+              "%s: %s", c->name, SK_MODEL_NAME, c->m.msg);
+        return fmi3Error;
+    }
+    if (status == SK_NOTICE)
+        notice(c, "fmi3EnterInitializationMode", c->m.msg);
+    c->stepping = stepping;
     c->m.time = startTime;
     c->m.dirty = 1;
 #if SK_NFMU > 0
-    { /* the nested FMUs: start values, setupExperiment, initialization mode */
-        int status = sk_nest_begin(&c->m, startTime);
-        if (status != SK_OK)
-            return from_runtime(c, status, "fmi3EnterInitializationMode");
-    }
+    status = sk_nest_begin(&c->m, startTime); /* the nested FMUs: start values,
+                                                 setupExperiment, initialization mode */
+    if (status != SK_OK)
+        return from_runtime(c, status, "fmi3EnterInitializationMode");
 #endif
     c->state = S_INIT;
     return fmi3OK;
@@ -296,6 +325,7 @@ fmi3Status fmi3Reset(fmi3Instance instance)
         if (status != SK_OK)
             return from_runtime(c, status, "fmi3Reset");
     }
+    c->stepping = exported; /* until the next enterInitializationMode's tolerance */
     c->state = S_INSTANTIATED;
     return fmi3OK;
 }
@@ -863,9 +893,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     }
     /* DOPRI5 chooses its own steps (solver_step and max_substeps do not apply) */
     n = 1;
-    status = stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
+    status = c->stepping.dopri5 ? sk_check_step(&c->m, h) : sk_substeps(&c->m, t, h, &n);
     if (status == SK_OK)
-        status = sk_step(&c->m, &stepping, t, h, n, t + h, SK_LEAN_STAGES);
+        status = sk_step(&c->m, &c->stepping, t, h, n, t + h, SK_LEAN_STAGES);
     result = from_runtime(c, status, "fmi3DoStep");
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;

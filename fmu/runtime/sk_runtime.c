@@ -54,6 +54,41 @@ void sk_stepping_reset(SkModel *m)
     m->g_time = NAN;
 }
 
+/* The stepping of one FMU instance whose importer passed a relative `tolerance` (FMI
+   toleranceDefined), from the `exported` one: Dormand-Prince takes rtol = tolerance and
+   atol = the exported atol times tolerance / the exported rtol (the exported ratio kept, so
+   the tolerance tightens the error of states near zero too; tolerance = the exported rtol
+   gives the exported atol bit for bit); fixed-step RK4 keeps its step and returns SK_NOTICE
+   with m->msg saying the tolerance is ignored. A tolerance that is not finite and > 0 (or
+   whose atol would not be) is SK_ERROR, *s unchanged. */
+int sk_stepping_tolerance(SkModel *m, SkStepping *s, const SkStepping *exported,
+                          double tolerance)
+{
+    double atol;
+    if (!(isfinite(tolerance) && tolerance > 0.0)) {
+        snprintf(m->msg, sizeof m->msg, "tolerance %.9g is not a positive finite number",
+                 tolerance);
+        return SK_ERROR;
+    }
+    *s = *exported;
+    if (!exported->dopri5) {
+        snprintf(m->msg, sizeof m->msg, "tolerance %.9g ignored: %s integrates by fixed-step "
+                 "RK4 at solver_step (exported without solver='dopri5')", tolerance,
+                 SK_MODEL_NAME);
+        return SK_NOTICE;
+    }
+    atol = exported->atol * (tolerance / exported->rtol);
+    if (!(isfinite(atol) && atol > 0.0)) {
+        snprintf(m->msg, sizeof m->msg, "tolerance %.9g gives the absolute tolerance %.9g "
+                 "(exported atol %.9g x tolerance / exported rtol %.9g), not a positive finite "
+                 "number", tolerance, atol, exported->atol, exported->rtol);
+        return SK_ERROR;
+    }
+    s->rtol = tolerance;
+    s->atol = atol;
+    return SK_OK;
+}
+
 int sk_reset(SkModel *m)
 {
 #if SK_NFMU > 0

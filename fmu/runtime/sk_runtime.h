@@ -26,6 +26,7 @@ static inline int sk_same(double a, double b)
 #define SK_ERROR 1          /* bad call or argument: m->msg says why */
 #define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
 #define SK_NESTED 3         /* a nested FMU returned Discard/Error/Fatal: m->msg names it */
+#define SK_NOTICE 4         /* done; m->msg holds a notice for the host's log (status OK) */
 
 /* number of event indicators (sk_indicators); 0 unless sk_model.h says */
 #ifndef SK_NG
@@ -185,6 +186,10 @@ typedef struct {
     double rtol, atol;
 } SkStepping;
 void sk_stepping_reset(SkModel *m); /* forget h_next, te_next, G (a new run) */
+/* the stepping of an instance given the importer's relative tolerance (FMI toleranceDefined):
+   SK_OK, SK_NOTICE (RK4: ignored, m->msg says so) or SK_ERROR (m->msg says why) */
+int sk_stepping_tolerance(SkModel *m, SkStepping *s, const SkStepping *exported,
+                          double tolerance);
 int sk_step(SkModel *m, const SkStepping *s, double t, double h, int substeps, double t_end,
             int mode);
 int sk_get_real(SkModel *m, const unsigned *vr, size_t n, double *values);
