@@ -80,7 +80,10 @@ def export(target: Union[Block, System], path, fmi_version: int = 2,
     communication step by Dormand-Prince 5(4) with error control (solver_step then unused).
     The default (None, 'rk4') is fixed-step RK4 at solver_step. The choice is written in the
     modelDescription's description and in sources/sk_options.h; the model-exchange interface
-    is not affected (the importer integrates).
+    is not affected (the importer integrates). The relative tolerance an importer passes
+    (FMI ``tolerance``) replaces a DOPRI5 FMU's rtol for that instance, atol scaled by the
+    same factor, and the exported rtol is its DefaultExperiment tolerance; a fixed-step RK4
+    FMU ignores it (and logs so once).
     """
     if fmi_version not in (2, 3):
         raise ExportError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
@@ -217,6 +220,8 @@ def model_description(model: FusedModel, fmi_version: int, ident: str, token: st
     fixed_rk4 = events is None and solver["method"] == "rk4"
     how = "fixed-step RK4" if fixed_rk4 else \
         "co-simulation steps by " + stepping.describe(events, solver, model.step)
+    if solver["method"] == "dopri5":  # sk_stepping_tolerance (fmu/runtime/sk_runtime.c)
+        how += "; an importer's tolerance replaces rtol, atol scaled by the same factor"
     text = description or (f"{model.name}: {', '.join(f'{n} ({type(l.block).__name__})' for n, l in model.layouts.items())}; "
                            f"generated C from the blocks' symbolic equations, {how}")
     root = ET.Element("fmiModelDescription", {

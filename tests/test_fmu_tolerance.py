@@ -212,6 +212,9 @@ def test_model_description_offers_the_exported_rtol(tmp_path, version):
     for path, tolerance in ((dopri5, "1e-07"), (rk4, None)):
         root = md_root(path)
         assert root.find("DefaultExperiment").get("tolerance") == tolerance
+        assert root.get("description").endswith(
+            "rtol 1e-07, atol 1e-10; an importer's tolerance replaces rtol, atol scaled by the "
+            "same factor" if tolerance else "fixed-step RK4")
         assert "logStatusWarning" in [c.get("name") for c in root.iter("Category")]
         assert validate_fmu(str(path)) == []
         with warnings.catch_warnings():

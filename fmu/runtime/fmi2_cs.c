@@ -17,10 +17,6 @@
    (fmi2SetupExperiment, sk_stepping_tolerance) */
 static const SkStepping exported = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
 
-/* the log category of notices: a setting the FMU does not use (declared in the model
-   description, fmu.export LOG_CATEGORIES) */
-#define LOG_NOTICE "logStatusWarning"
-
 /* states of the FMI 2.0 co-simulation state machine (spec section 4.2.4) */
 /* S_EVENT and S_CONT: model exchange event and continuous-time modes (section 3.2.1) */
 enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16, S_FATAL = 32,
@@ -69,12 +65,12 @@ static void logf_(Instance *c, fmi2Status status, const char *category, const ch
     c->cb.logger(c->cb.componentEnvironment, c->name, status, category, "%s", text);
 }
 
-/* a notice (status fmi2OK, category LOG_NOTICE): sent whether or not debug logging is on, as
+/* a notice (status fmi2OK, category SK_LOG_NOTICE): sent whether or not debug logging is on, as
    it tells of a setting the FMU does not use, not of its workings */
 static void notice(Instance *c, const char *fn, const char *text)
 {
     if (c && c->cb.logger)
-        c->cb.logger(c->cb.componentEnvironment, c->name, fmi2OK, LOG_NOTICE, "%s: %s", fn,
+        c->cb.logger(c->cb.componentEnvironment, c->name, fmi2OK, SK_LOG_NOTICE, "%s: %s", fn,
                      text);
 }
 

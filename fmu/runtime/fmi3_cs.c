@@ -20,10 +20,6 @@
    (fmi3EnterInitializationMode, sk_stepping_tolerance) */
 static const SkStepping exported = {SK_OPT_LAND, SK_OPT_DOPRI5, SK_OPT_RTOL, SK_OPT_ATOL};
 
-/* the log category of notices: a setting the FMU does not use (declared in the model
-   description, fmu.export LOG_CATEGORIES) */
-#define LOG_NOTICE "logStatusWarning"
-
 /* S_EVENT, S_CONT: model exchange event and continuous-time modes */
 enum { S_INSTANTIATED = 1, S_INIT = 2, S_STEP = 4, S_TERMINATED = 8, S_ERROR = 16,
        S_EVENT = 32, S_CONT = 64 };
@@ -70,7 +66,7 @@ static void logf_(Instance *c, fmi3Status status, const char *category, const ch
     c->log(c->env, status, category, text);
 }
 
-/* a notice (status fmi3OK, category LOG_NOTICE): sent whether or not debug logging is on, as
+/* a notice (status fmi3OK, category SK_LOG_NOTICE): sent whether or not debug logging is on, as
    it tells of a setting the FMU does not use, not of its workings */
 static void notice(Instance *c, const char *fn, const char *text)
 {
@@ -78,7 +74,7 @@ static void notice(Instance *c, const char *fn, const char *text)
     if (!c || !c->log)
         return;
     snprintf(line, sizeof line, "%s: %s", fn, text);
-    c->log(c->env, fmi3OK, LOG_NOTICE, line);
+    c->log(c->env, fmi3OK, SK_LOG_NOTICE, line);
 }
 
 static Instance *allowed(fmi3Instance inst, const char *fn, int states)

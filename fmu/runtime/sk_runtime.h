@@ -27,6 +27,9 @@ static inline int sk_same(double a, double b)
 #define SK_NONFINITE 2      /* a NaN/inf appeared: m->msg, m->fail_* say where */
 #define SK_NESTED 3         /* a nested FMU returned Discard/Error/Fatal: m->msg names it */
 #define SK_NOTICE 4         /* done; m->msg holds a notice for the host's log (status OK) */
+/* the log category of the FMI wrappers' notices (SK_NOTICE), declared in the model description
+   (fmu.export LOG_CATEGORIES) */
+#define SK_LOG_NOTICE "logStatusWarning"
 
 /* number of event indicators (sk_indicators); 0 unless sk_model.h says */
 #ifndef SK_NG
