@@ -14,6 +14,7 @@
    host loop    SO GUID N                        N x instantiate/step/state/free (valgrind)
    HOST_RESOURCES (environment): the fmuResourceLocation of run, two and loop (default "")
    Exit status 0 on success; failures are printed to stderr. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -252,6 +253,9 @@ static int cmd_misuse(Api *a, const char *guid, int argc, char **argv)
     CHECK(a->terminate(c) == fmi2Error, "terminate before initialization");
     CHECK(n_errors_logged - before == 4, "each refused call logs why (%d logged)",
           n_errors_logged - before);
+    CHECK(a->setup(c, fmi2True, NAN, 0.0, fmi2False, 0.0) == fmi2Error, "a NaN tolerance");
+    CHECK(a->setup(c, fmi2True, -1.0, 0.0, fmi2False, 0.0) == fmi2Error,
+          "a negative tolerance");
     CHECK(a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK, "setupExperiment");
     CHECK(a->enter_init(c) == fmi2OK, "enterInitializationMode");
     CHECK(a->enter_init(c) == fmi2Error, "enterInitializationMode twice");
