@@ -6,7 +6,7 @@ fixed-step RK4 FMU keeps its steps and says once that it ignores it; a tolerance
 a positive finite number is an error.
 
 Checked by convergence against the compiled engine's tight reference (a pendulum, no closed
-form), by equality with the compiled engine at the same rtol and atol (to 1e-12), by fmpy's
+form; the duct loop), by equality with the compiled engine at the same rtol and atol (to 1e-12), by fmpy's
 validation, and through fmi2Reset."""
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from blocks.block import Block
+from cosim.duct.scenarios import duct_cleaning
 from cosim.system import System
 from fmu.export import export
 from helpers import pin_fmi2_printer, simulate_logged
@@ -90,6 +91,30 @@ def test_dopri5_fmu_error_shrinks_with_the_importers_tolerance(tmp_path, version
     assert errors[1e-4] > 300 * errors[None] > 9000 * errors[1e-9] > 0, errors
     for tol, err in errors.items():
         assert err < 100 * (RTOL if tol is None else tol), errors
+
+
+def test_loop_fmu_error_shrinks_with_the_importers_tolerance(tmp_path):
+    # the duct loop, 2 s, landing on the brush's switches: the FMI 2.0 FMU's positions
+    # against the compiled engine's run at rtol 1e-12, and equal to its run with the
+    # exported options when the tolerance is the exported rtol (the DefaultExperiment's)
+    system = duct_cleaning("reproduction")
+    names = ["platform.position[1]", "platform.position[2]"]
+    path = export(system, tmp_path / "loop.fmu", step=1e-3, stop_time=2.0, events="land",
+                  solver="dopri5")  # rtol 1e-6, atol 1e-9
+    tight = system.simulate(0.0, 2.0, 0.01, engine="compiled", events="land", record=names,
+                            solver={"method": "dopri5", "rtol": 1e-12, "atol": 1e-15})
+    same = system.simulate(0.0, 2.0, 0.01, engine="compiled", events="land", record=names,
+                           solver="dopri5")
+    errors = {}
+    for tol in (1e-4, None, 1e-9):
+        r, messages = run(path, 2.0, 0.01, names, tolerance=tol)
+        assert messages == []
+        errors[tol] = max(float(np.max(np.abs(r[n] - tight[n]))) for n in names)
+        if tol is None:
+            for n in names:
+                assert np.max(np.abs(r[n] - same[n])) <= 1e-12 * np.max(np.abs(same[n])), n
+    # 1e-4 -> 1e-6 -> 1e-9 (by 100 and 1000): the error by at least 30 each time
+    assert errors[1e-4] > 30 * errors[None] > 900 * errors[1e-9] > 0, errors
 
 
 @pytest.mark.parametrize("version", [2, 3])
