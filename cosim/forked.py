@@ -16,7 +16,7 @@ without :meth:`start` (an error in the parent's work) kills the child, which was
 preparing; after :meth:`start`, leaving it waits for the call to finish.
 
 Where forking is not known to be safe (not Linux; a process with more than one thread, whose
-locks a child could inherit held), nothing is forked: :meth:`start` calls the function in this
+locks a child could inherit held) or fails (a process limit), nothing is forked: :meth:`start` calls the function in this
 process and :meth:`result` returns its value or raises its error, so callers have one path.
 """
 from __future__ import annotations
@@ -60,7 +60,13 @@ class ForkedCall:
                 stream.flush()
         task_r, self._task_w = os.pipe()
         self._answer_r, answer_w = os.pipe()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError as err:  # no process to be had (a limit): the call is made here
+            for fd in (task_r, self._task_w, self._answer_r, answer_w):
+                os.close(fd)
+            log.info("%s: made in this process (fork failed: %s)", what, err)
+            return
         if pid == 0:  # the child: never returns
             os.close(self._task_w)
             os.close(self._answer_r)

@@ -111,6 +111,22 @@ def check_abandoned_child_ends_without_calling(folder):
     assert marker.read_text() == "called" and reaped(call.pid)
 
 
+def check_failed_fork_calls_here():
+    import resource
+    resource.setrlimit(resource.RLIMIT_NPROC, (1, resource.getrlimit(resource.RLIMIT_NPROC)[1]))
+    with ForkedCall("a value") as call:  # fork fails (EAGAIN): the call is made here
+        assert call.pid is None
+        call.start(where, "x")
+        assert call.result() == (os.getpid(), "x")
+
+
+@linux_only
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0,
+                    reason="running as root: a process limit does not stop root's forks")
+def test_a_failed_fork_makes_the_call_in_this_process():
+    in_fresh_process("check_failed_fork_calls_here")
+
+
 @linux_only
 @pytest.mark.parametrize("check", ["check_value_comes_back", "check_error_comes_back",
                                    "check_dead_child_is_named",
