@@ -518,6 +518,14 @@ def test_cosim_run_isolation_options_are_checked(test_fmus, capsys, argv, messag
 
 
 # -- Ctrl-C during a sweep --------------------------------------------------------------------
+def _interruptible() -> None:
+    """In the child before exec: SIGINT and SIGQUIT as at a terminal. A test run started in
+    the background by a shell without job control (``pytest ... &`` in a script) inherits
+    them ignored, and an ignored signal is dropped: the Ctrl-C would never arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
+
+
 class _Sweeping:
     """``python -m cosim.cli ARGV`` in a session of its own (a Ctrl-C at a terminal goes to
     the whole group: its Dask workers too); stderr a terminal (a pseudo-terminal, 100
@@ -530,7 +538,7 @@ class _Sweeping:
         self.proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, argv),
                                       "--out", str(out)], cwd=ROOT, env=env,
                                      stdout=subprocess.PIPE, stderr=slave,
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=_interruptible)
         os.close(slave)
         self.chunks = []
         self.reader = threading.Thread(target=self._read, daemon=True)
@@ -595,9 +603,8 @@ def _session_processes(sid: int) -> list:
 def test_ctrl_c_during_a_sweep_keeps_the_finished_runs(tmp_path):
     out = tmp_path / "sweep"
     # enough runs that many are left when the bar appears (after cosim.progress.DELAY): a run
-    # of 1 s took ~0.04 s (the generated macro step), and 400 of them could end before the
-    # interrupt did; of 3 s, the rest are never run
-    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:400", "--stop", 3, "--transient", 0.5,
+    # takes ~0.1 s, so 48 could all finish first on a quiet machine; the rest are never run
+    run = _Sweeping(["sweep", "--grid", "brush.F_s=0:100:400", "--stop", 1, "--transient", 0.5,
                      "--engine", "cosim", "--workers", 2, "--batch-size", 1], out)
     run.interrupt_after(2, group=True)
     err = run.finish()
