@@ -158,11 +158,14 @@ def fused_rk4_source(engine, p, needed=None, buffered=False,
     return "\n".join(lines) + "\n", env
 
 
-def rk4_lines(engine, p, needed=None, buffered=False, rates=False) -> tuple | None:
+def rk4_lines(engine, p, needed=None, buffered=False, rates=False,
+              last: dict | None = None) -> tuple | None:
     """The parts of :func:`fused_rk4_source`'s step from (t, X{j}, h): (the lines unpacking
     the parameters into ``_q{i}_{k}``, the lines unpacking the inputs nothing drives, the
     stages' lines, the expressions of the new states, or of dX/dt with ``rates``); every
-    name assigned once. None where the step cannot be printed."""
+    name assigned once. None where the step cannot be printed. ``last``: filled with
+    {(component number, output index): its value's name} of the last stage's outputs of the
+    functions of time alone (:func:`time_only`), which the stage computes at t + h."""
     from blocks.rk4 import HALF, SIXTH, STAGES, UPDATE, element
 
     comps = list(engine.components.values())
@@ -264,6 +267,8 @@ def rk4_lines(engine, p, needed=None, buffered=False, rates=False) -> tuple | No
             if done is None:
                 return None
             body += done.lines
+            if last is not None and k == len(STAGES) and time_only(engine, comp):
+                last.update(((number[comp.name], a), v) for a, v in zip(idx, done.results))
             for a, value in zip(idx, done.results):
                 y[(comp.name, a)] = value
                 if value.isidentifier() and (needed is None or
@@ -382,12 +387,15 @@ def outputs_source(engine, p) -> tuple[str, dict] | None:
     return "\n".join(lines) + "\n", env
 
 
-def output_lines(engine, p, states: dict | None = None, time: str = "t") -> tuple | None:
+def output_lines(engine, p, states: dict | None = None, time: str = "t",
+                 given: dict | None = None) -> tuple | None:
     """The parts of :func:`outputs_source`'s pass at ``time``: (the lines unpacking the
     parameters into ``_q{i}_{k}``, the pass's lines: inputs pulled into ``u{i}``, outputs
     written into ``y{i}``, ``Fallback`` unless all finite); every name assigned once.
     ``states``: {component name: the names of its states} (None: read from ``c{i}.x``).
-    None where the pass cannot be printed."""
+    ``given``: {(component number, output index): a name or literal} of groups whose values
+    are known already (all of a group's outputs: it is not computed again). None where the
+    pass cannot be printed."""
     comps = list(engine.components.values())
     number = {c.name: i for i, c in enumerate(comps)}
     if any(isinstance(segment, list) for segment in p.segments):
@@ -420,14 +428,18 @@ def output_lines(engine, p, states: dict | None = None, time: str = "t") -> tupl
             if states[comp.name]:
                 body.append(f"[{', '.join(states[comp.name])}] = c{i}.x")
         fn, idx, _ = comp.output_group(segment.outputs)
-        done = inline(fn, f"_g{next(counter)}_", [time, states[comp.name], us,
-                                                  [f"_q{i}_{k}" for k in
-                                                   range(len(comp.block.parameter_args))]],
-                      taken)
-        if done is None:
-            return None
-        body += done.lines
-        for a, value in zip(idx, done.results):
+        if given and all((i, a) in given for a in idx):
+            results = [given[(i, a)] for a in idx]
+        else:
+            done = inline(fn, f"_g{next(counter)}_", [time, states[comp.name], us,
+                                                      [f"_q{i}_{k}" for k in
+                                                       range(len(comp.block.parameter_args))]],
+                          taken)
+            if done is None:
+                return None
+            body += done.lines
+            results = done.results
+        for a, value in zip(idx, results):
             body.append(f"y{i}[{a}] = {value}")
             values[(i, a)] = value
             if value.isidentifier() and value not in checked:
@@ -477,8 +489,10 @@ def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
     whole macro step of the MonolithicEngine ``engine`` (one RK4 step) for its bound Pass
     ``p``, as its :meth:`~cosim.engines.MonolithicEngine.stepper` does it: the buffered RK4
     step of :func:`fused_rk4_source` from the blocks' states, the new states written into the
-    blocks, then the output pass at ``t_end`` of :func:`outputs_source` reading them. The same
-    operations on the same values: the same bits.
+    blocks, then the output pass at ``t_end`` of :func:`outputs_source` reading them; where
+    ``t_end`` is t + h to the bit, the pass takes the outputs of the functions of time alone
+    (:func:`time_only`: the brush, the reference) from the RK4 step's last stage, at t + h.
+    The same operations on the same values: the same bits.
 
     ``macro.bind(fallback)`` (returning it) reads the run's parameters and computes what the
     step and the pass compute of them alone, once per run (:func:`cosim.inline.hoist`).
@@ -489,17 +503,24 @@ def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
     spans = engine.state_spans
     if engine.substeps != 1 or not spans:
         return None
-    step = rk4_lines(engine, p, engine.plan.connected, buffered=True)
+    last: dict = {}  # the last stage's outputs of the functions of time alone, at t + h
+    step = rk4_lines(engine, p, engine.plan.connected, buffered=True, last=last)
     if step is None:
         return None
     params, fixed, body, results = step
     new = [f"_n{j}" for j in range(len(results))]
     comps = list(engine.components.values())
     number = {c.name: i for i, c in enumerate(comps)}
-    passed = output_lines(engine, p, {c.name: new[sl.start:sl.stop] for c, sl in spans},
-                          "t_end")
+    states = {c.name: new[sl.start:sl.stop] for c, sl in spans}
+    passed = output_lines(engine, p, states, "t_end")
     if passed is None:
         return None
+    # where t_end is t + h to the bit (most steps), the pass takes the functions of time
+    # alone from the last stage: the same functions at the same time, the same values
+    kept = {key: f"_e{key[0]}_{key[1]}" if v.isidentifier() else v for key, v in last.items()}
+    exported = new + [kept[key] for key, v in last.items() if v.isidentifier()] + \
+        (["_t4"] if last else [])
+    reused = output_lines(engine, p, states, "t_end", kept) if last else None
     constant = {f"_q{i}_{k}" for i, c in enumerate(comps)
                 for k in range(len(c.block.parameter_args))}
     count = iter(range(1 << 30))
@@ -507,7 +528,7 @@ def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
     def once(lines: list, fixed: set) -> tuple[list, list]:
         """(lines left, lines moved to bind): what repeats computed once, what reads only
         the parameters moved out, the rest renamed to reuse dead names."""
-        kept, moved = hoist(lines, constant, lambda: f"_k{next(count)}")
+        kept, moved = hoist(lines, constant, lambda: f"_k{next(count)}", frozenset(fixed))
         kept, fixed_values = finite_checks(kept, constant)
         if fixed_values:  # a value fixed for the run checked once: bind fails if it is not
             moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
@@ -517,10 +538,17 @@ def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
               for c, sl in spans]
     stepped = simplify(unpack + fixed + body + [f"_n{j} = {r}" for j, r in zip(range(len(new)),
                                                                              results)]
-                       + [f"if not isfinite({' + '.join(new)}): raise Fallback"], keep=set(),
-                       exported=frozenset(new))
-    step_lines, moved = once(stepped, set(new))
-    pass_lines, moved_too = once(simplify(passed[1]), set(new))
+                       + [f"{kept[key]} = {v}" for key, v in last.items() if v.isidentifier()]
+                       + (["_t4 = _th"] if last else [])
+                       + [f"if not isfinite({' + '.join(new)}): raise Fallback"],
+                       keep=set(exported), exported=frozenset(exported))
+    step_lines, moved = once(stepped, set(exported))
+    pass_lines, moved_too = once(simplify(passed[1]), set(exported))
+    if reused is not None:
+        reused_lines, moved_reused = once(simplify(reused[1]), set(exported))
+        moved_too += moved_reused
+        pass_lines = ["if t_end == _t4:"] + ["    " + line for line in reused_lines or ["pass"]] + \
+            ["else:"] + ["    " + line for line in pass_lines or ["pass"]]
     cells = sorted(constant) + [n for i in range(len(comps)) for n in (f"u{i}", f"y{i}")] + \
         ["fallback"]
     lines = ["def make(comps, reference):"]
@@ -817,6 +845,12 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
     lines.append("    return macro")
     env["groups"] = [_where(p, g) for g in groups]  # resolved in each engine's own pass
     return "\n".join(lines) + "\n", env
+
+
+def time_only(engine, comp) -> bool:
+    """Whether ``comp``'s outputs are functions of time alone (and of its parameters and the
+    inputs nothing drives, fixed for a run): no states, no input a transfer writes."""
+    return not comp.block.n_states and not engine.incoming(comp.name)
 
 
 def free_inputs(engine, comp) -> set:

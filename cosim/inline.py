@@ -263,12 +263,13 @@ def _pure(node) -> bool:
 
 
 
-def hoist(lines: list, constant: set, name) -> tuple[list, list]:
+def hoist(lines: list, constant: set, name, stay: frozenset = frozenset()) -> tuple[list, list]:
     """(the ``lines`` left, the lines moved out) of straight-line ``lines``: an assignment
     whose value reads only names of ``constant`` (the parameters, and what is moved before
     it) and math functions is moved out, to be computed once where the constants are set,
     its target renamed ``name()`` (a fresh unique name, added to ``constant``). A name
-    assigned more than once in ``lines`` stays. In what stays, a subexpression reading only
+    assigned more than once in ``lines`` stays, and so does an assignment to a name of
+    ``stay`` (read after the lines). In what stays, a subexpression reading only
     such names (a whole node of the expression's tree: ``(p * q) * x`` has ``p * q``,
     ``p * (q * x)`` has none) is moved out likewise, each distinct one once. The same
     operations on the same values; what a branch not taken would compute is computed too
@@ -311,7 +312,7 @@ def hoist(lines: list, constant: set, name) -> tuple[list, list]:
         node = Rename().visit(node)
         if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
                 isinstance(node.targets[0], ast.Name) and count[node.targets[0].id] == 1 and \
-                fixed(node.value):
+                node.targets[0].id not in stay and fixed(node.value):
             new = name()
             renamed[node.targets[0].id] = new
             constant.add(new)

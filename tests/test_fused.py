@@ -2,6 +2,8 @@
 (``MonolithicEngine(fused=False)``): bit-identical results, the same failures."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -103,8 +105,9 @@ def test_a_run_steps_by_the_generated_macro_step_bit_for_bit():
     comps = list(system.components.values())
     X0 = [v for c in engine.blocks for v in c.x]
     rng = np.random.default_rng(5)
-    for t in np.linspace(0.0, 8.0, 21):
-        t = float(t)
+    assert "if t_end == _t4:" in stepped.source  # the brush at t + h: from the last stage
+    for t, end in [(float(t), float(t) + 1e-3) for t in np.linspace(0.0, 8.0, 21)] + \
+            [(0.5, math.nextafter(0.5 + 1e-3, 1.0)), (2.25, math.nextafter(2.25 + 1e-3, 0.0))]:
         X = [v * (1 + 0.1 * rng.standard_normal()) for v in X0]
         results = []
         for e, step in ((engine, stepped), (reference, reference.stepper(p))):
@@ -112,7 +115,7 @@ def test_a_run_steps_by_the_generated_macro_step_bit_for_bit():
                 c.forget()
             e.set_states(X)
             e.reference_outputs(t, p.segments)  # where the output pass before leaves them
-            step(t, 1e-3, t + 1e-3)
+            step(t, 1e-3, end)  # t_end = t + h, and (the last two) an ulp off it
             # (not the inputs: one pulled before its source's group in the pass reads the
             # buffer, which the reference's stages wrote and the generated step does not; no
             # output reads such an input, the derivatives pull it again: p.stale)
@@ -175,3 +178,29 @@ def test_finite_checks_sum_each_value_once_and_no_constant():
     assert out == ["a = x + 1", "if not isfinite(a + b): raise Fallback",
                    "if not isfinite(sum(v)): raise Fallback"]  # a call: left as it is
     assert fixed == ["K0", "K1"]  # checked once, where the constants are computed
+
+
+def test_the_macro_step_of_a_run_does_not_fall_back():
+    """Over the first brush contact and saturation episode (0.19 s), every macro step is the
+    generated one: neither the engine's step nor the reference's output pass runs (a
+    generated step that fell back would still give the reference's bits, only slowly)."""
+    system = duct_cleaning("reproduction")
+    engine = MonolithicEngine(system)
+    engine.run(0.0, 0.01, 1e-3, 1e-3)  # the components at 10 ms, as an output pass left them
+    p = engine.bound(engine.plan.connected)
+    engine.reference_outputs(0.01, p.segments)
+    passes = []
+
+    def reference(t, segments):  # noqa: ARG001 - counted, then the reference's own pass
+        passes.append(t)
+        MonolithicEngine.reference_outputs(engine, t, segments)
+
+    def fell_back(t, h, t_end):
+        raise AssertionError(f"the generated macro step fell back at t = {t} s")
+
+    engine.reference_outputs = reference  # before the macro step is made, which keeps it
+    macro = engine.macro_step(p).bind(fell_back)
+    for tick in range(10, 300):  # t as the clock has it: ticks of 1 ms
+        macro(tick / 1000, 1 / 1000, (tick + 1) / 1000)
+    assert passes == []
+    assert all(np.isfinite(c.x).all() for c in engine.blocks)
