@@ -517,28 +517,28 @@ def monolithic_macro_source(engine, p) -> tuple[str, dict] | None:
         return None
     # where t_end is t + h to the bit (most steps), the pass takes the functions of time
     # alone from the last stage: the same functions at the same time, the same values
-    kept = {key: f"_e{key[0]}_{key[1]}" if v.isidentifier() else v for key, v in last.items()}
-    exported = new + [kept[key] for key, v in last.items() if v.isidentifier()] + \
+    from_last = {key: f"_e{key[0]}_{key[1]}" if v.isidentifier() else v
+                 for key, v in last.items()}
+    exported = new + [from_last[key] for key, v in last.items() if v.isidentifier()] + \
         (["_t4"] if last else [])
-    reused = output_lines(engine, p, states, "t_end", kept) if last else None
+    reused = output_lines(engine, p, states, "t_end", from_last) if last else None
     constant = {f"_q{i}_{k}" for i, c in enumerate(comps)
                 for k in range(len(c.block.parameter_args))}
     count = iter(range(1 << 30))
 
-    def once(lines: list, fixed: set) -> tuple[list, list]:
-        """(lines left, lines moved to bind): what repeats computed once, what reads only
-        the parameters moved out, the rest renamed to reuse dead names."""
-        kept, moved = hoist(lines, constant, lambda: f"_k{next(count)}", frozenset(fixed))
-        kept, fixed_values = finite_checks(kept, constant)
-        if fixed_values:  # a value fixed for the run checked once: bind fails if it is not
-            moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
-        return [line for st in reuse_names(kept, fixed) for line in st.splitlines()], moved
+    def once(lines: list, read_after: set) -> tuple[list, list]:
+        """(lines left, lines moved to bind): what reads only the parameters moved out, the
+        rest renamed to reuse dead names but ``read_after`` (read by a later part)."""
+        left, moved = bound_once(lines, constant, lambda: f"_k{next(count)}",
+                                 frozenset(read_after))
+        return [line for st in reuse_names(left, read_after) for line in st.splitlines()], moved
 
     unpack = [f"[{', '.join(f'X{j}' for j in range(sl.start, sl.stop))}] = c{number[c.name]}.x"
               for c, sl in spans]
     stepped = simplify(unpack + fixed + body + [f"_n{j} = {r}" for j, r in zip(range(len(new)),
                                                                              results)]
-                       + [f"{kept[key]} = {v}" for key, v in last.items() if v.isidentifier()]
+                       + [f"{from_last[key]} = {v}" for key, v in last.items()
+                          if v.isidentifier()]
                        + (["_t4 = _th"] if last else [])
                        + [f"if not isfinite({' + '.join(new)}): raise Fallback"],
                        keep=set(exported), exported=frozenset(exported))
@@ -583,6 +583,19 @@ def bind_head(cells: list, signature: str) -> list:
     rows = [cells[k:k + 8] for k in range(0, len(cells), 8)]
     return [f"    {' = '.join(row)} = None" for row in rows] + [f"    def {signature}:"] + \
         [f"        nonlocal {', '.join(row)}" for row in rows]
+
+
+def bound_once(lines: list, constant: set, name, stay: frozenset = frozenset()) -> tuple:
+    """(``lines`` left, lines moved to a run's bind) of one straight-line part: what reads
+    only ``constant`` moved out (:func:`cosim.inline.hoist`, names from ``name()``, the
+    assignments to ``stay`` kept), each finite check reading a value once
+    (:func:`finite_checks`), the values fixed for the run checked once at bind (bind raises
+    ``Fallback`` if one is not finite)."""
+    kept, moved = hoist(lines, constant, name, stay)
+    kept, fixed_values = finite_checks(kept, constant)
+    if fixed_values:
+        moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
+    return kept, moved
 
 
 def finite_checks(lines: list, constant: set) -> tuple[list, list]:
@@ -717,10 +730,7 @@ def macro_step_source(engine, p) -> tuple[str, dict] | None:
         computed once (the tracker's step and outputs share the sine and cosine of the
         heading), what they compute of the parameters alone moved to bind, the rest renamed
         to reuse dead names."""
-        kept, moved = hoist(simplify(lines), constant, lambda: f"_k{next(hoisted)}")
-        kept, fixed_values = finite_checks(kept, constant)
-        if fixed_values:  # a value fixed for the run checked once: bind fails if it is not
-            moved.append(f"if not isfinite({' + '.join(fixed_values)}): raise Fallback")
+        kept, moved = bound_once(simplify(lines), constant, lambda: f"_k{next(hoisted)}")
         bound.extend(moved)
         return [line for statement in reuse_names(kept, set()) for line in statement.splitlines()]
 

@@ -24,6 +24,16 @@ def both(system, *args, **kwargs):
     return [MonolithicEngine(system, fused=f).run(*args, **kwargs) for f in (True, False)]
 
 
+def both_fail(system, *args, kind=Exception):
+    """The errors of the fused and the reference engine's runs (each must raise ``kind``)."""
+    errors = []
+    for fused in (True, False):
+        with pytest.raises(kind) as info:
+            MonolithicEngine(system, fused=fused).run(*args)
+        errors.append(info.value)
+    return errors
+
+
 def assert_identical(a, b):
     assert a.dtype == b.dtype and len(a) == len(b)
     for name in a.dtype.names:
@@ -81,11 +91,7 @@ def test_the_whole_step_is_the_reference_step_bit_for_bit():
 def test_a_non_finite_stage_fails_as_the_reference_path():
     system = System("blowup")
     system.add(Blowup("b"))
-    errors = []
-    for fused in (True, False):
-        with pytest.raises(NonFiniteError) as info:
-            MonolithicEngine(system, fused=fused).run(0, 2, 1e-3)
-        errors.append(info.value)
+    errors = both_fail(system, 0, 2, 1e-3, kind=NonFiniteError)
     assert str(errors[0]) == str(errors[1]) and errors[0].time == errors[1].time
     assert_identical(errors[0].result, errors[1].result)
 
@@ -129,11 +135,7 @@ def test_a_step_that_cannot_run_fails_as_the_reference_path():
     s = System("msd_zero_mass")
     s.add(MassSpringDamper("msd", m=0.0))
     s.set_input("msd.F", 1.0)
-    errors = []
-    for fused in (True, False):
-        with pytest.raises(Exception) as info:
-            MonolithicEngine(s, fused=fused).run(0.0, 0.1, 1e-3)
-        errors.append(info.value)
+    errors = both_fail(s, 0.0, 0.1, 1e-3)
     assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
 
 
@@ -161,13 +163,10 @@ def test_a_parameter_the_run_cannot_bind_fails_as_the_reference_path():
                                              rel=1e-12)
     bad = System("root_decay_negative")
     bad.add(RootDecay("d", k=-1.0))
-    errors = []
-    for f in (True, False):
-        with pytest.raises(Exception) as info:
-            MonolithicEngine(bad, fused=f).run(0.0, 1.0, 1e-2)
-        errors.append(info.value)
+    errors = both_fail(bad, 0.0, 1.0, 1e-2)
     assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
-    assert "d" in str(errors[0])
+    # the reference's report: the system, the error and the time (not the block: see the note)
+    assert str(errors[0]).startswith("root_decay_negative: ValueError at t = 0 s")
 
 
 def test_finite_checks_sum_each_value_once_and_no_constant():
