@@ -77,7 +77,7 @@ def _scenario_timing():
 def _add_run(subparsers):
     from .cli_tools import system_argument
     from .duct.presets import PRESETS
-    from .duct.scenarios import TRACKERS
+    from .duct.presets import TRACKERS
     timing = _scenario_timing()
     p = subparsers.add_parser(
         "run", help="run the scenario, an SSP system or an FMU; write results",
@@ -183,8 +183,8 @@ def _add_run(subparsers):
 
 def _run(args):
     from .cli_tools import UsageError, run_file
-    from .results import check_stream_path
     if args.stream is not None:  # a bad path: an error before anything runs
+        from .results import check_stream_path
         args.stream = check_stream_path(args.stream)
     if args.system not in SCENARIOS:
         given = [opt if dest != "engine" else f"{opt} {args.engine}"
@@ -225,7 +225,24 @@ def _run(args):
     return _run_scenario(args)
 
 
+def _prepare_figure() -> None:
+    from .duct.report import prepare
+    prepare()
+
+
 def _run_scenario(args):
+    from .forked import ForkedCall
+    # figure8.png's process is forked first, before this one imports numpy and the scenario:
+    # importing matplotlib, the longest part of a warm run's path, starts at once
+    drawing = None if args.no_figure else ForkedCall("figure8.png", _prepare_figure)
+    try:
+        return _run_job(args, drawing)
+    finally:
+        if drawing is not None:
+            drawing.close()  # only preparing if the job failed before it started the drawing
+
+
+def _run_job(args, drawing):
     from .duct.job import run_duct_cleaning
     from .sweeps import SweepInterrupted
     try:
@@ -238,7 +255,7 @@ def _run_scenario(args):
                                     stream_to=args.stream, progress=not args.no_progress,
                                     events=args.events,
                                     solver=None if args.solver == "rk4" else args.solver,
-                                    figure=not args.no_figure)
+                                    figure=drawing or False)
     except SweepInterrupted as err:  # Ctrl-C in the load sweep: what finished is written
         print(f"cosim run: interrupted in the load sweep ({err.args[0]}); wrote {args.out}/"
               f"results.csv, summary.json (\"interrupted\": true), load_sweep.csv with the "

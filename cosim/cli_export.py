@@ -20,7 +20,7 @@ SYSTEMS = ("duct-cleaning", "platform", "tracker", "brush", "motor", "reference"
 
 def add_parser(subparsers):
     """Add ``cosim export`` to ``subparsers``."""
-    from .duct.scenarios import DURATION, PRESETS
+    from .duct.presets import DURATION, PRESETS
     p = subparsers.add_parser(
         "export", help="export the loop or a block as an FMI 2.0/3.0 co-simulation FMU",
         description="Write a standalone co-simulation FMU: C generated from the blocks' "

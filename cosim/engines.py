@@ -453,7 +453,15 @@ class MonolithicEngine(PythonEngine):
         self.reference_outputs(t, p.segments)
         for comp in p.stale:  # inputs pulled with an earlier group may predate later ones
             self.pull_inputs(comp)
-        return [d for comp in self.blocks for d in comp.derivatives(t, comp.x)]
+        rates = []
+        for comp in self.blocks:
+            try:
+                rates += comp.derivatives(t, comp.x)
+            except Exception as err:  # named by block, as the other engines' failures are
+                raise SimulationError(f"{comp.name}: {type(err).__name__} in its derivatives "
+                                      f"at t = {t:.9g} s: {err}", time=t,
+                                      component=comp.name) from err
+        return rates
 
     def stepper(self, p: Pass) -> Callable:
         """As :meth:`PythonEngine.stepper`: each step starts where the output pass before it

@@ -15,9 +15,14 @@ signal, a crash) is an error naming ``what`` and how it ended. Leaving the ``wit
 without :meth:`start` (an error in the parent's work) kills the child, which was only
 preparing; after :meth:`start`, leaving it waits for the call to finish.
 
+``ForkedCall.now(what, func, *args)`` calls ``func`` in a child forked at once, on this
+process's objects as they are (a figure half drawn here, half there: cosim.duct.report); only
+its value comes back.
+
 Where forking is not known to be safe (not Linux; a process with more than one thread, whose
-locks a child could inherit held) or fails (a process limit), nothing is forked: :meth:`start` calls the function in this
-process and :meth:`result` returns its value or raises its error, so callers have one path.
+locks a child could inherit held) or fails (a process limit), nothing is forked:
+:meth:`start` (or :meth:`now`) calls the function in this process and :meth:`result` returns
+its value or raises its error, so callers have one path.
 """
 from __future__ import annotations
 
@@ -47,13 +52,16 @@ class ForkedCall:
     :func:`fork_is_safe` False) calls in this process instead."""
 
     def __init__(self, what: str, prepare: Optional[Callable[[], None]] = None,
-                 fork: bool = True):
+                 fork: bool = True, _answers: bool = False):
         self.what = what
         self.pid: Optional[int] = None
         self._sent = self._writer = None
         self._local: Optional[tuple] = None  # ('ok', value) or ('error', exception), in-process
         self._done = False
+        self._started = _answers  # now(): its call is the one made
         if not (fork and fork_is_safe()):
+            if _answers:  # now(): the call is made here, at once
+                self._call_here(prepare)
             return
         for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
             if stream is not None:
@@ -66,25 +74,42 @@ class ForkedCall:
             for fd in (task_r, self._task_w, self._answer_r, answer_w):
                 os.close(fd)
             log.info("%s: made in this process (fork failed: %s)", what, err)
+            if _answers:
+                self._call_here(prepare)
             return
         if pid == 0:  # the child: never returns
             os.close(self._task_w)
             os.close(self._answer_r)
-            _child(task_r, answer_w, prepare)
+            _child(task_r, answer_w, prepare, _answers)
         self.pid = pid
         os.close(task_r)
         os.close(answer_w)
+        if _answers:  # now(): nothing to send; the child answers prepare's value
+            os.close(self._task_w)
+            self._sent = b""
+
+    @classmethod
+    def now(cls, what: str, func: Callable, *args, fork: bool = True, **kwargs) -> "ForkedCall":
+        """``func(*args, **kwargs)`` called at once in a child forked now, on this process's
+        objects as they are at the fork (nothing is pickled but the value: ``func`` may be a
+        closure, its arguments anything); :meth:`result` waits for its value. Not forked
+        (``fork`` False, or see the module docstring): called here, at once."""
+        return cls(what, lambda: func(*args, **kwargs), fork=fork, _answers=True)
+
+    def _call_here(self, func: Callable) -> None:
+        try:
+            self._local = ("ok", func())
+        except Exception as err:  # raised by result(), as the forked call's would be
+            self._local = ("error", err)
 
     def start(self, func: Callable, *args, **kwargs) -> None:
         """Have ``func(*args, **kwargs)`` called (``func`` a module-level function: it is
         pickled by name); returns at once when forked."""
-        if self._sent is not None or self._local is not None:
+        if self._started:
             raise RuntimeError(f"{self.what}: the call was already started")
+        self._started = True
         if self.pid is None:
-            try:
-                self._local = ("ok", func(*args, **kwargs))
-            except Exception as err:  # raised by result(), as the forked call's would be
-                self._local = ("error", err)
+            self._call_here(lambda: func(*args, **kwargs))
             return
         self._sent = pickle.dumps((func, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
         self._writer = threading.Thread(target=self._send, name=f"send-{self.what}", daemon=True)
@@ -99,8 +124,8 @@ class ForkedCall:
 
     def result(self):
         """Wait for the call; its value, or the exception it raised (raised here, its
-        traceback in the child as a note). RuntimeError if it was never started or the child
-        ended without an answer."""
+        traceback in the child as a note). RuntimeError if it was never started,
+        ChildProcessError if the child ended without an answer."""
         if self._local is not None:
             kind, value = self._local
             self._local = None
@@ -110,9 +135,9 @@ class ForkedCall:
         if self._sent is None:
             raise RuntimeError(f"{self.what}: the call was never started")
         answer, ended = self._wait()
-        if answer is None:
-            raise RuntimeError(f"{self.what}: the process making it (pid {self.pid}) {ended} "
-                               f"without an answer")
+        if answer is None:  # an OSError: the command line reports it as one (cosim.cli)
+            raise ChildProcessError(f"{self.what}: the process making it (pid {self.pid}) "
+                                    f"{ended} without an answer")
         kind, value, text = answer
         if kind == "ok":
             return value
@@ -128,7 +153,8 @@ class ForkedCall:
         self._done = True
         data, pipe = b"", None
         try:
-            self._writer.join()
+            if self._writer is not None:
+                self._writer.join()
             pipe = os.fdopen(self._answer_r, "rb")
             data = pipe.read()
         finally:  # reaped even when this wait is interrupted: an answer no longer read
@@ -175,8 +201,9 @@ def _ended(status: int) -> str:
     return f"exited with status {os.WEXITSTATUS(status)}"
 
 
-def _child(task_r: int, answer_w: int, prepare) -> None:
-    """The forked child: prepare, wait for the call, answer it, end without teardown."""
+def _child(task_r: int, answer_w: int, prepare, answers: bool = False) -> None:
+    """The forked child: prepare, wait for the call, answer it, end without teardown
+    (``answers``: prepare's value is the answer, no call is waited for)."""
     # the objects inherited from the parent are never garbage here: kept out of the
     # collections the child's own allocations trigger (faster, and their pages stay shared)
     gc.freeze()
@@ -184,13 +211,16 @@ def _child(task_r: int, answer_w: int, prepare) -> None:
     try:
         answer = None
         try:
-            if prepare is not None:
-                prepare()
-            with os.fdopen(task_r, "rb") as pipe:
-                data = pipe.read()
-            if data:  # EOF without a task: the parent gave up; nothing to do
-                func, args, kwargs = pickle.loads(data)
-                answer = ("ok", func(*args, **kwargs), "")
+            value = prepare() if prepare is not None else None
+            if answers:
+                os.close(task_r)
+                answer = ("ok", value, "")
+            else:
+                with os.fdopen(task_r, "rb") as pipe:
+                    data = pipe.read()
+                if data:  # EOF without a task: the parent gave up; nothing to do
+                    func, args, kwargs = pickle.loads(data)
+                    answer = ("ok", func(*args, **kwargs), "")
         except BaseException as err:  # Ctrl-C as well: the parent re-raises it
             answer = ("error", err, traceback.format_exc())
         if answer is not None:

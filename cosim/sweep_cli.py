@@ -13,14 +13,14 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .cli_tools import add_progress_option
-from .duct.metrics import unit_of
 from .duct.presets import DURATION, STEP, TRANSIENT
-from .results import write_csv
-from .sweeps import (DEFAULT_SCENARIO, Choice, Normal, SweepInterrupted, Uniform, plot_sweep,
-                     sweep)
+
+# numpy, the sweep machinery and the metrics are imported by the functions that run a sweep,
+# not here: building the `cosim` command's parser (every command, `cosim run` too) imports
+# this module, and a warm `cosim run duct-cleaning` forks its figure's process before numpy
+#: the --scenario default, as cosim.sweeps.sweep's (tests/test_sweep_cli.py checks they agree)
+DEFAULT_SCENARIO = "cosim.duct.scenarios.duct_cleaning"
 
 
 def parse_value(text: str):
@@ -45,6 +45,7 @@ def parse_values(text: str) -> list:
                              f"(e.g. 0:100:11) or a list 'a,b,c'") from None
         if len(parts) != 3 or count < 1:
             raise ValueError(f"grid values {text!r}: expected 'start:stop:count', count >= 1")
+        import numpy as np
         return [float(v) for v in np.linspace(start, stop, count)]
     values = [parse_value(v) for v in text.split(",") if v.strip()]
     if not values:
@@ -54,6 +55,7 @@ def parse_values(text: str) -> list:
 
 def parse_distribution(text: str):
     """'uniform:low:high', 'normal:mean:std[:low:high]' or 'choice:a,b,c'."""
+    from .sweeps import Choice, Normal, Uniform
     kind, _, rest = text.partition(":")
     kind = kind.strip().lower()
     try:
@@ -141,6 +143,11 @@ def run(args) -> int:
     """Run the sweep described by ``args``. Exit code 0 when it completed (failed runs are
     rows of the table, not errors of the sweep), 1 if every run failed, 2 for bad arguments;
     after Ctrl-C the finished runs are written and SweepInterrupted raised (exit code 130)."""
+    import numpy as np
+
+    from .duct.metrics import unit_of
+    from .results import write_csv
+    from .sweeps import SweepInterrupted, plot_sweep, sweep
     try:
         grid = _assignments(args.grid, parse_values, "--grid")
         samples = _assignments(args.sample, parse_distribution, "--sample")

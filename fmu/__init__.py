@@ -6,7 +6,7 @@ which importing this package registers as ``engine='compiled'``.
 The importing side (fmpy, lxml: ``load``, ``IsolatedFMU``, ``load_ssp``, ``save_ssp``) is
 imported on first use of those names, so a process that only runs the compiled engine (a
 warm ``cosim run duct-cleaning``) does not pay for it."""
-import importlib
+from cosim.exports import lazy_exports
 
 from .csource import ExportError  # noqa: E402
 from .export import export  # noqa: E402  standalone FMI 2.0/3.0 co-simulation FMUs (fmu/export.py)
@@ -17,18 +17,7 @@ _LAZY = {"load": ".loader",  # external FMUs as co-simulation components (fmu/im
          "IsolatedFMU": ".isolated",  # an FMU in a process of its own (load(isolate=True))
          "load_ssp": ".ssp", "save_ssp": ".ssp"}  # SSP 1.0 system structure files (fmu/ssp.py)
 
-
-def __getattr__(name):
-    if name not in _LAZY:
-        raise AttributeError(f"module 'fmu' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
-
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
 
 __all__ = ["load", "IsolatedFMU", "ExportError", "export", "make_compiled_engine", "load_ssp",
            "save_ssp"]

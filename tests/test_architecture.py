@@ -22,7 +22,8 @@ LAYERS = {
     "application": 3,  # the duct-cleaning application and the command line
     "tools": 4,   # benchmarks and examples
 }
-MASTER = {"cosim", "cosim.clock", "cosim.component", "cosim.engines", "cosim.fused", "cosim.inline",
+MASTER = {"cosim", "cosim.clock", "cosim.component", "cosim.engines", "cosim.exports", "cosim.fused",
+          "cosim.inline",
           "cosim.linearize", "cosim.plan", "cosim.progress", "cosim.results", "cosim.schedule", "cosim.signals",
           "cosim.sweeps", "cosim.system"}
 #: attributes of other libraries' objects whose names start with '_' and are public there

@@ -87,7 +87,7 @@ def check_error_comes_back():
 def check_dead_child_is_named():
     with forked("figure8.png") as call:
         call.start(die)
-        with pytest.raises(RuntimeError, match=rf"figure8.png: the process making it \(pid "
+        with pytest.raises(ChildProcessError, match=rf"figure8.png: the process making it \(pid "
                                                rf"{call.pid}\) was ended by signal "
                                                rf"{int(signal.SIGKILL)} without an answer"):
             call.result()
@@ -111,6 +111,38 @@ def check_abandoned_child_ends_without_calling(folder):
     assert marker.read_text() == "called" and reaped(call.pid)
 
 
+def check_now_calls_on_the_objects_at_the_fork():
+    table = {"rows": [1, 2, 3]}  # not picklable as a closure is not: inherited by the fork
+
+    def total(extra):
+        value = sum(table["rows"]) + extra
+        table["rows"].append(100)  # the child's copy: this process's table stays as it is
+        return os.getpid(), value
+
+    table["rows"].append(4)  # before the fork: the child sees it
+    call = ForkedCall.now("a sum", total, 10)
+    assert call.pid is not None and call.pid != os.getpid(), "did not fork"
+    with call:
+        assert call.result() == (call.pid, 20)
+    assert table["rows"] == [1, 2, 3, 4] and reaped(call.pid)
+    with ForkedCall.now("figure.png", fail, "no room on the disk") as call:
+        with pytest.raises(ValueError, match="no room on the disk"):
+            call.result()
+    with ForkedCall.now("figure8.png", die) as call:
+        with pytest.raises(ChildProcessError, match=rf"figure8.png: the process making it "
+                                                    rf"\(pid {call.pid}\) was ended by signal"):
+            call.result()
+    with ForkedCall.now("a file", sleep_then_answer) as call:
+        pass  # left without result(): waits for the call, its value dropped
+    assert reaped(call.pid)
+
+
+def sleep_then_answer():
+    import time
+    time.sleep(0.2)
+    return "late"
+
+
 def check_failed_fork_calls_here():
     import resource
     resource.setrlimit(resource.RLIMIT_NPROC, (1, resource.getrlimit(resource.RLIMIT_NPROC)[1]))
@@ -130,7 +162,8 @@ def test_a_failed_fork_makes_the_call_in_this_process():
 @linux_only
 @pytest.mark.parametrize("check", ["check_value_comes_back", "check_error_comes_back",
                                    "check_dead_child_is_named",
-                                   "check_failed_preparation_is_the_error"])
+                                   "check_failed_preparation_is_the_error",
+                                   "check_now_calls_on_the_objects_at_the_fork"])
 def test_forked(check):
     in_fresh_process(check)
 
@@ -149,6 +182,19 @@ def test_without_fork_the_call_runs_here_and_its_error_is_raised_by_result():
     call.start(fail, "no room on the disk")
     with pytest.raises(ValueError, match="no room on the disk"):
         call.result()
+
+
+def test_now_without_fork_calls_here_at_once():
+    made = []
+    call = ForkedCall.now("a value", lambda tag: made.append(tag) or (os.getpid(), tag), "x",
+                          fork=False)
+    assert call.pid is None and made == ["x"]  # called at once, here
+    assert call.result() == (os.getpid(), "x")
+    call = ForkedCall.now("figure.png", fail, "no room on the disk", fork=False)
+    with pytest.raises(ValueError, match="no room on the disk"):
+        call.result()
+    with pytest.raises(RuntimeError, match="already started"):
+        call.start(where, 1)
 
 
 def test_a_call_is_started_once():

@@ -165,8 +165,9 @@ def test_a_parameter_the_run_cannot_bind_fails_as_the_reference_path():
     bad.add(RootDecay("d", k=-1.0))
     errors = both_fail(bad, 0.0, 1.0, 1e-2)
     assert type(errors[0]) is type(errors[1]) and str(errors[0]) == str(errors[1])
-    # the reference's report: the system, the error and the time (not the block: see the note)
-    assert str(errors[0]).startswith("root_decay_negative: ValueError at t = 0 s")
+    # the reference's report: the block whose derivatives raised, the error and the time
+    assert str(errors[0]) == "d: ValueError in its derivatives at t = 0 s: math domain error"
+    assert errors[0].component == "d" and errors[0].time == 0.0
 
 
 def test_finite_checks_sum_each_value_once_and_no_constant():

@@ -1,7 +1,12 @@
 """The main job's figure: long signals are drawn as their min/max envelope, which keeps every
 extreme of every bucket (no peak is lost), in time order; a streamed run's figure is drawn
-from the rows holding those extremes, gathered a chunk at a time."""
+from the rows holding those extremes, gathered a chunk at a time; drawn by two processes at
+once, it is the file one process writes, byte for byte."""
 from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +15,7 @@ from cosim.duct.report import (DRAWN, PLOT_POINTS, FigureRows, build_figure8, de
                                envelope, figure8)
 
 WHEELS = ("FL", "FR", "RR", "RL")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_envelope_keeps_each_buckets_extremes_in_time_order():
@@ -180,3 +186,46 @@ def test_figure8_writes_a_png_of_its_size(tmp_path):
     with Image.open(path) as image:
         assert image.format == "PNG" and image.size == (1200, 1300)
         image.load()  # decodes every row
+
+
+def check_figure8_drawn_in_two_is_savefig_byte_for_byte(folder, status):
+    """Run in a fresh interpreter (one thread: draw_in_two forks). ``status`` 'ok', or a
+    failure whose reasons box sits at the figure's top."""
+    import logging
+
+    from cosim.duct import report
+    from cosim.forked import fork_is_safe
+    assert fork_is_safe()
+    summary = dict(SUMMARY, status=status,
+                   reasons=[] if status == "ok" else ["a reason, written on the figure"])
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    report.log.addHandler(handler)
+    report.log.setLevel(logging.INFO)
+    folder = Path(folder)
+    figure8(_run_like(), folder / "two.png", 5.0, 10.0, summary)
+    figure8(_run_like(), folder / "one.png", 5.0, 10.0, summary, in_two=False)  # savefig
+    assert (folder / "two.png").read_bytes() == (folder / "one.png").read_bytes()
+    assert records == []  # drawn in two: no fallback
+    # a split through the upper panels: each half draws into the other's rows, the figure
+    # is drawn whole instead
+    fig = build_figure8(_run_like(), 5.0, 10.0, summary)
+    lower, row = report.lower_half(fig)
+    assert [a.get_title()[:3] for a in lower] == ["(e)", "(f)", "(g)", "(h)"]
+    wrong = report.draw_in_two(fig, lower, row // 2)
+    assert [r.getMessage() for r in records] == [
+        f"the figure's halves overlap at pixel row {row // 2}: drawn whole"]
+    fig.canvas.draw()
+    assert np.array_equal(wrong, np.asarray(fig.canvas.buffer_rgba()))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="draw_in_two forks on Linux only")
+@pytest.mark.parametrize("status", ["ok", "stalled"])
+def test_figure8_drawn_in_two_processes_is_the_one_process_file(tmp_path, status):
+    code = (f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r}); import test_report; "
+            f"test_report.check_figure8_drawn_in_two_is_savefig_byte_for_byte("
+            f"{str(tmp_path)!r}, {status!r})")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr

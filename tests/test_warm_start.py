@@ -3,8 +3,9 @@ SymPy and no SciPy: building the System and running the CLI's main job need neit
 (blocks.lazy); the figure needs no pyplot (cosim.duct.report) and is drawn by a forked child
 (cosim.forked), so on Linux the process imports no matplotlib at all; no FMU is loaded, so neither
 fmpy nor lxml (fmu imports its importing side on first use), and no bar is drawn, so no tqdm
-(cosim.progress). Each check runs in a fresh subprocess after a warm-up run in the same
-cache."""
+(cosim.progress). The CLI forks the figure's process before it imports numpy (the packages
+import their modules on first use, cosim.exports). Each check runs in a fresh subprocess
+after a warm-up run in the same cache."""
 from __future__ import annotations
 
 import math
@@ -44,6 +45,30 @@ def test_a_warm_cli_run_imports_no_sympy_scipy_fmpy_or_tqdm(tmp_path):
     run_python(warm_up)  # fills the cache if it is cold (SymPy then, of course)
     # and on Linux no matplotlib: figure8 is drawn by a forked child (cosim.forked)
     assert run_python(warm_up) == ("" if sys.platform.startswith("linux") else "matplotlib")
+    assert (tmp_path / "out" / "figure8.png").stat().st_size > 0
+
+
+@pytest.mark.needs_cc
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="figure8's process forks on Linux only")
+def test_the_cli_forks_the_figures_process_before_importing_numpy(tmp_path):
+    # matplotlib's import in that process is the longest part of a warm run: it starts first
+    args = ["run", "duct-cleaning", "--stop", "0.2", "--out", str(tmp_path / "out")]
+    code = ("import sys\n"
+            "from cosim import forked\n"
+            "seen = []\n"
+            "init = forked.ForkedCall.__init__\n"
+            "def spy(self, what, *a, **k):\n"
+            "    seen.append((what, sorted(m for m in ('numpy', 'blocks', 'cosim.system', "
+            "'cosim.duct.scenarios', 'fmu') if m in sys.modules)))\n"
+            "    init(self, what, *a, **k)\n"
+            "forked.ForkedCall.__init__ = spy\n"
+            "from cosim.cli import main\n"
+            f"code = main({args!r})\n"
+            "print(seen[0])")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode in (0, 3), done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "('figure8.png', [])"
     assert (tmp_path / "out" / "figure8.png").stat().st_size > 0
 
 
@@ -114,3 +139,25 @@ def test_the_printers_are_sympys_printers_made_on_first_use():
     printer = CPrinter({x: "X[0]"})
     assert isinstance(printer, CPrinter) and isinstance(printer, C99CodePrinter)
     assert printer.doprint(2 * sp.sin(x)) == "2.0*sk_sin(X[0])"
+
+
+@pytest.mark.parametrize("package", ["cosim", "cosim.duct", "fmu"])
+def test_a_packages_names_are_imported_on_first_use_from_their_modules(package):
+    import importlib
+    module = importlib.import_module(package)
+    for name in module.__all__:  # each resolves, to the object of the module defining it
+        value = getattr(module, name)
+        assert name in dir(module)
+        home = getattr(value, "__module__", None)
+        if home is not None and home.startswith(package):
+            assert getattr(importlib.import_module(home), name) is value
+    with pytest.raises(AttributeError, match=rf"module '{package}' has no attribute 'nothing'"):
+        module.nothing
+    star: dict = {}
+    exec(f"from {package} import *", star)
+    assert set(module.__all__) <= set(star)
+
+
+def test_importing_the_packages_imports_no_numpy():
+    assert run_python("import cosim, cosim.duct, cosim.cli\n"
+                      "assert 'numpy' not in sys.modules, 'numpy'") == ""

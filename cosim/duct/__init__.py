@@ -2,13 +2,17 @@
 metrics its claims are judged by, the figures and the main job (``cosim run duct-cleaning``).
 
 The co-simulation master (:mod:`cosim`) does not import this package: ``import cosim`` loads
-the master only. This application runs on the compiled engine by default, so it imports
-:mod:`fmu`, which registers it (``engine='compiled'``) with the master.
+the master only. This application runs on the compiled engine by default, so its scenarios
+(:mod:`cosim.duct.scenarios`) import :mod:`fmu`, which registers it (``engine='compiled'``)
+with the master. The names below are imported on first use (as :mod:`cosim`'s are), so the
+process drawing a figure imports :mod:`cosim.duct.report` without the scenario's blocks.
 """
-import fmu  # noqa: F401  registers engine='compiled', the scenario's default
+from cosim.exports import lazy_exports
 
-from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRANSIENT
-from .scenarios import RECORD, duct_cleaning
+#: each public name, by the module that defines it
+_HOMES = {"DEFAULT_PRESET": ".presets", "DURATION": ".presets", "PRESETS": ".presets",
+          "STEP": ".presets", "TRANSIENT": ".presets",
+          "RECORD": ".scenarios", "duct_cleaning": ".scenarios"}
 
-__all__ = ["DEFAULT_PRESET", "DURATION", "PRESETS", "RECORD", "STEP", "TRANSIENT",
-           "duct_cleaning"]
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES)
+__all__ = list(_HOMES)

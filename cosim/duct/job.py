@@ -22,10 +22,10 @@ from cosim.results import (ResultWriter, SimulationError, check_stream_path,
 
 from .limits import steady_torque_demand, wall_load_limits
 from .metrics import StreamingSummary, metric_names, wheel_torque_limit
-from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRANSIENT
+from .presets import DEFAULT_PRESET, DURATION, PRESETS, STEP, TRACKERS, TRANSIENT
 from .report import FigureRows, figure8, load_sweep_figure
 from .report import prepare as prepare_figure
-from .scenarios import RECORD, TRACKERS, duct_cleaning
+from .scenarios import RECORD, duct_cleaning
 
 log = logging.getLogger(__name__)
 
@@ -86,8 +86,10 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
     fixed steps by default), and the figure's title. ``figure`` False: no figure8.png (its
     drawing is most of a warm run's time; the load sweep's figure is still drawn). On Linux
     figure8.png is drawn by a child process forked before the run (:mod:`cosim.forked`: it
-    imports matplotlib meanwhile); this call returns once it is written, and raises its error
-    after results.csv and summary.json are written.
+    imports matplotlib meanwhile), or by the :class:`~cosim.forked.ForkedCall` given as
+    ``figure`` (forked earlier by its caller: ``cosim run`` forks before importing this
+    module); this call returns once it is written, and raises its error after results.csv and
+    summary.json are written.
     """
     clock = check_arguments(preset, stop, step, output_interval, engine, F_s, load_model,
                             wall_reaction, tracker, events, solver)
@@ -99,7 +101,8 @@ def run_duct_cleaning(preset=DEFAULT_PRESET, out="out", stop=DURATION, step=STEP
         raise ValueError(f"output folder {str(out)!r} exists and is not a folder")
     # figure8 is drawn by a child forked now: it imports matplotlib while this process builds
     # and runs the system, and draws while this one writes results.csv (cosim.forked)
-    drawing = ForkedCall("figure8.png", prepare_figure) if figure else None
+    drawing = (figure if isinstance(figure, ForkedCall) else
+               ForkedCall("figure8.png", prepare_figure) if figure else None)
     try:
         with RunProgress(f"duct-cleaning {preset}", stop, progress) as bar:
             bar.stage("building the equations" + (" and the C" if engine == "compiled" else ""))

@@ -20,6 +20,9 @@ PRESETS = {
     "exact": dict(gear_ratio=1.0, tau_max=1e6),
 }
 DEFAULT_PRESET = "reproduction"
+#: the scenario's trackers (cosim.duct.scenarios builds them; docs/tracker-observer.md,
+#: docs/tracker-adaptive.md)
+TRACKERS = ("paper", "observer", "adaptive")
 
 #: section 3: initial wheel speed 0.01 m/s, yaw rate 0.02 rad/s; heading along the path.
 INITIAL = dict(p1=0.01, omega=0.02, phi=math.pi / 4)

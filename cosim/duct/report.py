@@ -1,10 +1,13 @@
 """Figures of the duct-cleaning run in the style of the paper's Figure 8, and the load sweep."""
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 #: the paper's claim: position errors within about 4 mm
 CLAIM_MM = 4.0
@@ -17,12 +20,12 @@ def prepare() -> None:
     from matplotlib.figure import Figure  # noqa: F401
 
 
-def _figure(figsize):
+def _figure(figsize, dpi=None):
     """A matplotlib Figure on its own Agg canvas: no pyplot (its import and figure manager)
-    and no display needed; freed with its last reference."""
+    and no display needed; freed with its last reference. ``dpi`` None: rcParams'."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    fig = Figure(figsize=figsize)
+    fig = Figure(figsize=figsize, dpi=dpi)
     FigureCanvasAgg(fig)
     return fig
 
@@ -126,14 +129,22 @@ def _title(summary: dict) -> str:
 
 
 def figure8(result: np.ndarray, path, tau_limit: float, transient: float = 10.0,
-            summary: dict | None = None) -> Path:
+            summary: dict | None = None, in_two: bool = True) -> Path:
     """Write :func:`build_figure8`'s figure to ``path`` (PNG, 1200 x 1300 px); returns the
-    path."""
+    path. ``in_two``: its upper and lower halves drawn by two processes at once
+    (:func:`draw_in_two`, the same file); False: drawn whole here (matplotlib's savefig)."""
     import matplotlib
+    from matplotlib.image import imsave
     path = Path(path)
+    compress = {"compress_level": 1}  # zlib's fastest level
     with matplotlib.rc_context(_STYLE):
         fig = build_figure8(result, tau_limit, transient, summary)
-        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # zlib's fastest level
+        if not in_two:
+            fig.savefig(path, dpi=DPI, pil_kwargs=compress)
+            return path
+        pixels = draw_in_two(fig, *lower_half(fig))
+    # as savefig writes it: the same pixels, metadata and file
+    imsave(path, pixels, format="png", origin="upper", dpi=DPI, pil_kwargs=compress)
     return path
 
 
@@ -156,7 +167,7 @@ def build_figure8(result: np.ndarray, tau_limit: float, transient: float = 10.0,
 
 def _figure8(result, tau_limit, transient, summary):
     t = result["time"]
-    fig = _figure(FIGSIZE)
+    fig = _figure(FIGSIZE, DPI)
     ax = fig.subplots(4, 2)
     a = ax[0, 0]
     every = max(1, len(t) // (2 * PLOT_POINTS))  # smooth paths: every k-th point is exact
@@ -237,6 +248,67 @@ def _figure8(result, tau_limit, transient, summary):
             if axis.get_scale() == "linear":
                 axis.set_major_locator(_in_view_locator())
     return fig
+
+
+def lower_half(fig):
+    """(the subplots in the lower half of the rows of ``fig``'s grid, the pixel row [from the
+    top] midway between the halves' axes)."""
+    grid = [a for a in fig.axes if a.get_subplotspec() is not None]
+    rows = grid[0].get_subplotspec().get_gridspec().nrows
+    lower = [a for a in grid if a.get_subplotspec().rowspan.start >= rows // 2]
+    upper = [a for a in grid if a.get_subplotspec().rowspan.stop <= rows // 2]
+    y = 0.5 * (min(a.get_position().y0 for a in upper) + max(a.get_position().y1 for a in lower))
+    return lower, int(round((1.0 - y) * fig.bbox.height))
+
+
+def draw_in_two(fig, lower, row: int) -> np.ndarray:
+    """``fig``'s pixels (RGBA, rows from the top), drawn by two processes at once where
+    forking is safe (:mod:`cosim.forked`; figure8's draw is most of a warm run's time): a
+    child forked now draws the figure without its other artists, this process without
+    ``lower``; the rows above ``row`` are this process's, the rest the child's. Where each
+    leaves the other's rows blank (checked: the figure's background only) that is the whole
+    figure's drawing, pixel for pixel; otherwise (or not forked) the figure is drawn here,
+    whole."""
+    from cosim.forked import ForkedCall, fork_is_safe
+    if not fork_is_safe():
+        return _drawn_without(fig, ())
+    blank = _background(fig)
+    upper = [a for a in fig.get_children() if a is not fig.patch and all(a is not b for b in lower)]
+
+    def lower_rows():
+        pixels = _drawn_without(fig, upper)
+        return pixels[row:].copy() if (pixels[:row] == blank).all() else None
+
+    half = ForkedCall.now("the lower half of a figure", lower_rows)
+    try:
+        pixels = _drawn_without(fig, lower)
+    finally:
+        below = half.result()
+    if below is None or not (pixels[row:] == blank).all():
+        log.info("the figure's halves overlap at pixel row %d: drawn whole", row)
+        return _drawn_without(fig, ())
+    pixels[row:] = below
+    return pixels
+
+
+def _drawn_without(fig, hidden) -> np.ndarray:
+    """``fig`` drawn on its canvas with the artists ``hidden`` left out: a copy of its
+    pixels."""
+    shown = [a.get_visible() for a in hidden]
+    for a in hidden:
+        a.set_visible(False)
+    try:
+        fig.canvas.draw()
+        return np.array(fig.canvas.buffer_rgba())
+    finally:
+        for a, visible in zip(hidden, shown):
+            a.set_visible(visible)
+
+
+def _background(fig) -> np.ndarray:
+    """The RGBA pixel of ``fig``'s background, as Agg draws it."""
+    from matplotlib.colors import to_rgba
+    return np.round(255 * np.array(to_rgba(fig.get_facecolor()))).astype(np.uint8)
 
 
 def _in_view_locator():

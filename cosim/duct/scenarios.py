@@ -17,12 +17,12 @@ from blocks.platform_model import PAPER_PLATFORM
 from blocks.reference import StraightLine
 from blocks.tracker import DynamicFeedbackTracker
 
+import fmu  # noqa: F401  registers engine='compiled', the scenario's default
 from cosim.system import System
 
 from . import metrics
-from .presets import DEFAULT_PRESET, DURATION, INITIAL, PRESETS, STEP, TRANSIENT
+from .presets import DEFAULT_PRESET, DURATION, INITIAL, PRESETS, STEP, TRACKERS, TRANSIENT
 
-TRACKERS = ("paper", "observer", "adaptive")
 OBSERVER_TORQUES = ("command", "applied")  # the first: default (docs/tracker-observer.md)
 #: the torque of the residual the adaptive estimator adapts on; the first: default
 #: (docs/tracker-adaptive.md)
