@@ -139,7 +139,7 @@ if variant == "zero-copy":
                                    len(names), a, i,
                                    res.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cap,
                                    ctypes.byref(rows), ctypes.byref(fail_t), FLUSH(),
-                                   None)
+                                   None, 1)
         eng.lib.sk_engine_free(h)
         assert st == 0
         return res[:rows.value]

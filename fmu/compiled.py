@@ -44,7 +44,7 @@ from cosim.progress import watch as progress_watch
 from . import build, nesting, stepping
 from .codegen import ARRAY_CODE, FusedModel
 from .csource import ExportError
-from .stage_cut import STAGE_CUT, stage_cut_source
+from .stage_cut import STAGE_CUT, STAGE_CUT_ALL_TF, stage_cut_source
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +171,7 @@ def _declare(lib):
     lib.sk_engine_failure.argtypes = [P, ip, ip, dp, dp]
     D = ctypes.c_double
     lib.sk_engine_run.argtypes = [P, llp, LL, LL, I, I, I, I, D, D, I, ip, ip, dp, LL, llp, dp,
-                                  FLUSH, P]
+                                  FLUSH, P, I]
     lib.sk_engine_run.restype = I
     lib.sk_engine_tick_bits.restype = I
     lib.sk_engine_nest_open.argtypes = [P, ctypes.c_char_p, I]
@@ -189,7 +189,7 @@ class CompiledModel:
 
     def __init__(self, system, compiler: str):
         self.compiler = compiler
-        self._cuts: dict = {}  # recorded outputs -> (loaded library, SkStageFn address) or None
+        self._cuts: dict = {}  # recorded outputs -> (library, SkStageFn address, all_tf) or None
         index = _index_entry(system, compiler)
         if index is not None and self._from_index(index, system.name):
             return
@@ -251,9 +251,10 @@ class CompiledModel:
         return True
 
 
-    def stage_cut(self, outputs) -> "int | None":
-        """The address of the model's stage cut to the state derivatives and the outputs
-        ``outputs`` (Y indices; an SkStageFn, :func:`fmu.stage_cut.stage_cut_source`), built
+    def stage_cut(self, outputs) -> "tuple[int, int] | None":
+        """(address, all_tf) of the model's stage cut to the state derivatives and the
+        outputs ``outputs`` (Y indices; an SkStageFn, :func:`fmu.stage_cut.stage_cut_source`;
+        all_tf 1 if it reads time functions the derivatives do not), built
         once per selection into a library of its own from the engine library's sk_model.c
         (cached on disk in the engine library's folder, under ``cuts/``) and kept with this
         model; None (the
@@ -263,7 +264,7 @@ class CompiledModel:
         if key not in self._cuts:
             self._cuts[key] = None if self.nested else self._build_cut(key)
         cut = self._cuts[key]
-        return None if cut is None else cut[1]
+        return None if cut is None else cut[1:]
 
     def _build_cut(self, outputs: tuple):
         folder = self.lib_path.parent
@@ -276,11 +277,12 @@ class CompiledModel:
             lib_path = _cached_library(self.name, sources, ("sk_stage_cut.c",), (),
                                        self.compiler, "stage_cut", folder / "cuts")
             lib = ctypes.CDLL(str(lib_path))
+            all_tf = ctypes.c_int.in_dll(lib, STAGE_CUT_ALL_TF).value
         except (OSError, ValueError, build.BuildError) as err:
             log.warning("%s: no stage cut to the recorded outputs (%s); the whole stage "
                         "is evaluated at the output points", self.name, err)
             return None
-        return lib, ctypes.cast(getattr(lib, STAGE_CUT), ctypes.c_void_p).value
+        return lib, ctypes.cast(getattr(lib, STAGE_CUT), ctypes.c_void_p).value, all_tf
 
 
 def _index_entry(system, compiler: str):
@@ -448,7 +450,7 @@ class CompiledEngine(Engine):
                 self._open_nested(handle)
             a = (ctypes.c_int * max(len(arrays), 1))(*arrays)
             i = (ctypes.c_int * max(len(indices), 1))(*indices)
-            cut = self.stage_cut(arrays, indices)
+            cut, cut_all_tf = self.stage_cut(arrays, indices) or (None, 1)
             every = clock.output_ticks / clock.D  # the C loop counts its rows in *rows
             stop_watch = progress_watch(lambda: min(clock.start + (rows.value - 1) * every,
                                                     clock.stop) if rows.value else None, progress)
@@ -458,7 +460,7 @@ class CompiledEngine(Engine):
                 int(self.solver["method"] == "dopri5"), self.solver["rtol"],
                 self.solver["atol"], len(names), a, i,
                 out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), capacity,
-                ctypes.byref(rows), ctypes.byref(fail_t), flush, cut)
+                ctypes.byref(rows), ctypes.byref(fail_t), flush, cut, cut_all_tf)
             stop_watch()  # the call returns a status, it does not raise
             if writer is not None:
                 result = writer.close(out[:rows.value] if not flush_error else None)
@@ -481,10 +483,10 @@ class CompiledEngine(Engine):
                 writer.close()  # an early failure: the file stays a valid (empty) result
 
     def stage_cut(self, arrays, indices):
-        """The address of the SkStageFn the C loop evaluates at the output points instead
-        of the whole stage (the derivatives and the outputs recorded by ``arrays`` and
-        ``indices``, as :meth:`record_plan` gives them), or None: RK4 with lean stages
-        only, and only when some output is not recorded."""
+        """(address, all_tf) of the SkStageFn the C loop evaluates at the output points
+        instead of the whole stage (the derivatives and the outputs recorded by ``arrays``
+        and ``indices``, as :meth:`record_plan` gives them; :meth:`CompiledModel.stage_cut`),
+        or None: RK4 with lean stages only, and only when some output is not recorded."""
         cm = self.compiled
         outputs = {i for a, i in zip(arrays, indices) if a == ARRAY_CODE["Y"]}
         if not self.lean or self.solver["method"] != "rk4" or cm.nested or \

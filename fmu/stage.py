@@ -9,7 +9,9 @@ outputs that feed them through connections; no stores to Y or U): the runtime's 
 that no one reads the outputs of. Its values are those of sk_stage bit for bit (the same
 lines of the same elimination, only fewer). Their
 subexpressions of fixed parameters only go to ``sk_constants`` and those of time and fixed
-parameters only to ``sk_time_functions``, which the runtime evaluates less often. Copies of a
+parameters only to ``sk_time_functions``, which the runtime evaluates less often;
+``sk_derivative_time_functions`` is that cut down to the time functions sk_derivatives_only
+reads (the brush's force magnitudes and contact geometry feed outputs only). Copies of a
 part with the same structure (N loops in one System) share one generated text, re-indexed.
 :func:`stage_source` is what :class:`fmu.codegen.FusedModel` calls; the groups, their order
 and the connections are the plan's (:mod:`cosim.plan`).
@@ -43,8 +45,9 @@ def _parts(model) -> list[list[str]]:
 
 
 def stage_source(model) -> tuple[str, int, int]:
-    """(C of ``sk_constants``, ``sk_time_functions``, ``sk_stage`` and
-    ``sk_derivatives_only``, number of constants, number of time functions) of a FusedModel:
+    """(C of ``sk_constants``, ``sk_time_functions``, ``sk_stage``, ``sk_derivatives_only``
+    and ``sk_derivative_time_functions``, number of constants, number of time functions) of a
+    FusedModel:
     each connected part's stage functions from the code of its structure (one ``sympy.cse``
     per distinct structure: N copies of a loop cost one), re-indexed into the model's arrays;
     the ``sk_`` functions call them all."""
@@ -74,12 +77,16 @@ _STAGE_FUNCTIONS = (
     ("stage", "double t, const double *X, double *U, double *Y, const double *P, "
               "const double *K, const double *TF, double *DX", "t, X, U, Y, P, K, TF, DX"),
     ("derivatives_only", "double t, const double *X, const double *U, const double *P, "
-                         "const double *K, const double *TF, double *DX", "t, X, U, P, K, TF, DX"))
+                         "const double *K, const double *TF, double *DX", "t, X, U, P, K, TF, DX"),
+    ("derivative_time_functions", "double t, const double *P, const double *K, double *TF",
+     "t, P, K, TF"))
 _STAGE_COMMENTS = (
     "/* the subexpressions of fixed parameters only: computed before the model runs */",
     "/* the subexpressions of time and fixed parameters only, at time t */",
     "/* outputs in schedule order, connected inputs and state derivatives at (t, X) */",
-    "/* the state derivatives at (t, X) alone: sk_stage's lines that they need */")
+    "/* the state derivatives at (t, X) alone: sk_stage's lines that they need */",
+    "/* the time functions sk_derivatives_only reads, at time t: sk_time_functions' lines that\n"
+    "   they need (the others are left as they were) */")
 
 #: _Stage.source per part structure (N copies of a loop, or a sweep's systems, share one)
 _TEMPLATES: dict = {}
@@ -135,8 +142,8 @@ _FIXED, _TIME, _VARYING = 0, 1, 2
 
 class _Stage:
     """The stage code of a connected part, from one ``sympy.cse`` over the whole part, in
-    four functions (called by the model's sk_stage, sk_derivatives_only, sk_constants and
-    sk_time_functions):
+    five functions (called by the model's sk_stage, sk_derivatives_only, sk_constants,
+    sk_time_functions and sk_derivative_time_functions):
 
     * stage(t, X, U, Y, P, K, TF, DX): every output in schedule order, every connected input
       and every state derivative at (t, X). A subexpression is computed once per stage: shared
@@ -150,6 +157,9 @@ class _Stage:
     * time_functions(t, P, K, TF): those of time and fixed parameters only (the reference,
       the brush load): the runtime computes them once per distinct stage time (RK4 has two
       stages at its midpoint, and its last stage is often at the next step's start).
+    * derivative_time_functions(t, P, K, TF): the lines of time_functions that the TF
+      elements derivatives_only reads need (the same bits), stores of those alone: the
+      runtime's lean RK4 stages, 2.33 distinct times per step on the duct loop.
 
     Values are expressions of the leaves t, X[i], P[i], U[j] (inputs no connection drives),
     K[i] and TF[i]. An output that is not a leaf or a number, and a connected input with a
@@ -249,9 +259,9 @@ class _Stage:
                 env[s] = value
         return env
 
-    def source(self) -> tuple[list, list, list, list, int, int]:
-        """Bodies of the part's constants, time functions, stage and derivatives alone (C
-        lines), numbers of constants and of time functions."""
+    def source(self) -> tuple[list, list, list, list, list, int, int]:
+        """Bodies of the part's constants, time functions, stage, derivatives alone and the
+        time functions they read (C lines), numbers of constants and of time functions."""
         part = self.part
         for g in part.groups:
             lay = part.layouts[g.component]
@@ -273,9 +283,12 @@ class _Stage:
         stage, derivatives_only = self._body(
             [s for s in self.defs if s not in self.level], stores, "w",
             lambda target: target.startswith("DX["))
+        read = set(re.findall(r"\bTF\[\d+\]", "\n".join(derivatives_only)))
+        time_functions, derivative_times = self._body(
+            times, [(self.c_names[s], s) for s in times], "c", read.__contains__)
         return (self._body(constants, [(self.c_names[s], s) for s in constants], "c")[0],
-                self._body(times, [(self.c_names[s], s) for s in times], "c")[0],
-                stage, derivatives_only, len(constants), len(times))
+                time_functions, stage, derivatives_only, derivative_times, len(constants),
+                len(times))
 
     def _body(self, named: list, stores: list, prefix: str, only=None) -> list:
         """C lines of one function: the ``named`` values and the ``stores``; the hoisted

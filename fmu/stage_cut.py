@@ -17,9 +17,17 @@ _PART_STAGE = re.compile(r"^static void part(\d+)_stage\(.*?\)\n\{\n(.*?)^\}$", 
 _LOCAL = re.compile(r"^    const double (\w+) = (.*);$")
 _STORE = re.compile(r"^    (Y|U|DX)\[(\d+)\] = (.*);$")
 _NAME = re.compile(r"\b[A-Za-z_]\w*\b")
+_TF = re.compile(r"\bTF\[(\d+)\]")
+#: a part's time functions of its derivatives (stage_source), and the TF elements it stores
+_PART_DERIVATIVE_TIMES = re.compile(
+    r"^static void part\d+_derivative_time_functions\(.*?\)\n\{\n(.*?)^\}$", re.S | re.M)
+_TF_STORE = re.compile(r"^    TF\[(\d+)\] = ", re.M)
 
 #: the name of the function stage_cut_source writes (SkStageFn, fmu/runtime/sk_runtime.h)
 STAGE_CUT = "sk_stage_cut_fn"
+#: the int it writes beside it: 1 if the function reads time functions that the derivatives
+#: do not (then the runtime evaluates all of them for it, sk_stage_cut's all_tf)
+STAGE_CUT_ALL_TF = "sk_stage_cut_all_time_functions"
 
 
 def stage_cut_source(model_c: str, outputs) -> str:
@@ -29,8 +37,9 @@ def stage_cut_source(model_c: str, outputs) -> str:
     stage's order, and nothing else (no other output, no connected input). The lines are the
     stage's own (the one elimination, not a new one restricted to the outputs, whose trees
     could round differently), so the values are sk_stage's bit for bit. The text is a
-    translation unit of its own: the model's preamble (includes, constants) and the
-    function, exported."""
+    translation unit of its own: the model's preamble (includes, constants), the function
+    and ``int`` :data:`STAGE_CUT_ALL_TF` (0 if every time function it reads is one that the
+    model's ``sk_derivative_time_functions`` evaluates), exported."""
     wanted = {int(i) for i in outputs}
     preamble = model_c[:model_c.index("\n/* ---- ")]
     parts = list(_PART_STAGE.finditer(model_c))
@@ -61,6 +70,9 @@ def stage_cut_source(model_c: str, outputs) -> str:
                        *("    " + line for n, line in locals_.items() if n in needed),
                        *("    " + line for line, _ in stores), "    }"]
     args = "t, X, U, Y, P, K, TF, DX"
+    derivative_times = {int(k) for f in _PART_DERIVATIVE_TIMES.finditer(model_c)
+                        for k in _TF_STORE.findall(f[1])}
+    all_tf = int(not {int(k) for line in blocks for k in _TF.findall(line)} <= derivative_times)
     return "\n".join([
         preamble, "",
         "#if defined(_WIN32)", "#define SK_CUT_API __declspec(dllexport)", "#else",
@@ -71,7 +83,11 @@ def stage_cut_source(model_c: str, outputs) -> str:
         f"const double *P, const double *K, const double *TF, double *DX);",
         f"SK_CUT_API void {STAGE_CUT}(double t, const double *X, const double *U, double *Y, "
         f"const double *P, const double *K, const double *TF, double *DX)",
-        "{", *blocks, unused_line(args), "}", ""])
+        "{", *blocks, unused_line(args), "}", "",
+        "/* 1: the function reads time functions that sk_derivative_time_functions does not "
+        "evaluate */",
+        f"SK_CUT_API extern const int {STAGE_CUT_ALL_TF};",
+        f"SK_CUT_API const int {STAGE_CUT_ALL_TF} = {all_tf};", ""])
 
 
-__all__ = ["STAGE_CUT", "stage_cut_source", "unused_line"]
+__all__ = ["STAGE_CUT", "STAGE_CUT_ALL_TF", "stage_cut_source", "unused_line"]

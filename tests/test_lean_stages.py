@@ -186,6 +186,41 @@ def test_cut_outputs_equal_whole_stages_bit_for_bit(every):
     assert_bits(lean, full)
 
 
+def test_derivative_time_functions_are_the_time_functions_cut_to_the_derivatives():
+    """sk_derivative_time_functions (the lean RK4 stages' time functions): the lines of
+    sk_time_functions that the TF elements sk_derivatives_only reads need, stores of exactly
+    those; the brush's contact geometry and force magnitudes, which feed outputs alone, are
+    left out."""
+    source = FusedModel(duct_cleaning("reproduction"), exposed_inputs=[]).sources()["sk_model.c"]
+    full, lean = _function(source, "time_functions"), _function(source, "derivative_time_functions")
+    read = set(re.findall(r"\bTF\[\d+\]", _function(source, "derivatives_only")))
+    stored = re.findall(r"^    (TF\[\d+\]) = ", lean, re.M)
+    assert read and sorted(stored) == sorted(read)  # each once, all that the derivatives read
+    assert set(re.findall(r"^    (TF\[\d+\]) = ", full, re.M)) > read  # outputs read others
+    body = [ln for ln in lean.splitlines() if ln.startswith("    const double")]
+    full_lines = set(full.splitlines())
+    assert body and all(ln in full_lines for ln in body)  # the time functions' own lines
+    assert len(body) < len([ln for ln in full.splitlines() if ln.startswith("    const double")])
+    assert lean.count("/") < full.count("/")  # fewer divisions
+    assert "sk_cos(" in lean and "sk_sin(" in lean  # the brush's angle: its load needs it
+
+
+@pytest.mark.parametrize("every", [1e-3, 7e-3])
+def test_cut_reading_other_time_functions_bit_for_bit(every):
+    """A record of outputs that read time functions the derivatives do not (the brush's
+    contact case, the tracking error): the cut says so (all_tf) and the runtime evaluates
+    them all for it; fixed steps (no landing, whose located pieces evaluate whole stages)."""
+    system = duct_cleaning("reproduction")
+    record = ["brush.contact_case", "tracker.error", "platform.X"]
+    engine = CompiledEngine(system)
+    cut = engine.stage_cut(*engine.record_plan(record)[1:])
+    assert cut is not None and cut[1] == 1
+    assert engine.stage_cut(*engine.record_plan(BENCHMARK_RECORD)[1:])[1] == 0
+    lean, full = both(system, 0.0, 3.0, 1e-3, every, record=record)
+    assert_bits(lean, full)
+    assert len(np.unique(lean["brush.contact_case"])) > 1  # the case changes in the run
+
+
 def test_cut_outputs_second_system_bit_for_bit():
     system = duct_cleaning("reproduction", tracker="observer", motor_lag=True, substeps=3)
     assert_bits(*both(system, 0.0, 3.0, 2e-3, record=["platform.z", "observer.load_estimate"]))

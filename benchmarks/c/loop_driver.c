@@ -22,6 +22,7 @@
 /* sk_stage_cut.c (fmu.stage_cut.stage_cut_source for the recorded outputs) */
 void sk_stage_cut_fn(double t, const double *X, const double *U, double *Y, const double *P,
                      const double *K, const double *TF, double *DX);
+extern const int sk_stage_cut_all_time_functions;
 
 static double now(void)
 {
@@ -114,7 +115,7 @@ int main(int argc, char **argv)
             if (by_cut) { /* the engine's check (cut_outputs): the whole stage if one is not
                              finite */
                 double s0 = 0.0, s1 = 0.0;
-                sk_stage_cut(m, sk_stage_cut_fn);
+                sk_stage_cut(m, sk_stage_cut_fn, sk_stage_cut_all_time_functions);
                 for (int i = 0; i < SK_NX; i++)
                     s0 += m->DX[i];
                 for (int j = 0; j < n_rec; j++)

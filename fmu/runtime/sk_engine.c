@@ -206,17 +206,19 @@ typedef int (*sk_flush_fn)(long long rows);
    at the output points instead of the whole stage, the same bits. The whole stage still
    runs at the start, at the stop and at the first output point at least SK_WHOLE_STAGE_EVERY
    steps after the last one (SK_WHOLE_STAGE_EVERY, sk_runtime.h), so that an output neither
-   recorded nor feeding a derivative is still checked for non-finite values there. */
+   recorded nor feeding a derivative is still checked for non-finite values there.
+   `cut_all_tf` nonzero: the cut reads time functions the derivatives do not (its
+   sk_stage_cut_all_time_functions), all of them are evaluated for it. */
 
 #if SK_NFMU == 0
 /* the outputs at an output point by the cut: DX and the recorded outputs; if one is not
    finite, the whole stage, which names the first non-finite output in the plan's order */
-static int cut_outputs(SkModel *m, SkStageFn cut, int n_rec, const int *rec_array,
-                       const int *rec_index)
+static int cut_outputs(SkModel *m, SkStageFn cut, int all_tf, int n_rec,
+                       const int *rec_array, const int *rec_index)
 {
     double s0 = 0.0, s1 = 0.0; /* two partial sums: the additions overlap */
     int i;
-    sk_stage_cut(m, cut);
+    sk_stage_cut(m, cut, all_tf);
     for (i = 0; i < SK_NX; i++)
         s0 += m->DX[i];
     for (i = 0; i < n_rec; i++)
@@ -234,7 +236,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
                                 int dopri5, double rtol, double atol, int n_rec,
                                 const int *rec_array, const int *rec_index, double *out,
                                 long long capacity, long long *rows, double *fail_step_time,
-                                sk_flush_fn flush, SkStageFn cut)
+                                sk_flush_fn flush, SkStageFn cut, int cut_all_tf)
 {
     const sk_tick start = tick_of(ticks), stop = tick_of(ticks + 2), step = tick_of(ticks + 4),
         D = tick_of(ticks + 6);
@@ -264,6 +266,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
     sk_stepping_reset(m);
     sk_start(m->P, m->X, m->U);
 #if SK_NFMU > 0
+    (void)cut_all_tf; /* no cut with nested FMUs */
     status = sk_nest_begin(m, t); /* start values, setupExperiment, initialization mode */
     if (status != SK_OK)
         return status;
@@ -289,7 +292,7 @@ SK_ENGINE_API int sk_engine_run(SkModel *m, const long long *ticks, long long n_
         status = sk_step(m, &stepping, t, h, substeps, t_next, mode);
 #if SK_NFMU == 0
         if (status == SK_OK && by_cut)
-            status = cut_outputs(m, cut, n_rec, rec_array, rec_index);
+            status = cut_outputs(m, cut, cut_all_tf, n_rec, rec_array, rec_index);
 #endif
         if (status != SK_OK)
             return status;

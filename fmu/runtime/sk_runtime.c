@@ -140,9 +140,22 @@ static int check_outputs(SkModel *m, double t)
 /* the time functions at t: those of the last stage if it was at the same t */
 static void time_functions_at(SkModel *m, double t)
 {
-    if (t != m->tf_time) { /* also when tf_time is NaN: none yet */
+    if (t != m->tf_time || !m->tf_all) { /* also when tf_time is NaN: none yet */
         sk_time_functions(t, m->P, m->K, m->TF);
         m->tf_time = t;
+        m->tf_all = 1;
+    }
+}
+
+/* the time functions the derivatives read at t (sk_derivative_time_functions: the values of
+   time_functions_at bit for bit): those of the last stage if it was at the same t; the
+   others are then stale (tf_all 0) until time_functions_at evaluates them all */
+static void derivative_time_functions_at(SkModel *m, double t)
+{
+    if (t != m->tf_time) {
+        sk_derivative_time_functions(t, m->P, m->K, m->TF);
+        m->tf_time = t;
+        m->tf_all = 0;
     }
 }
 
@@ -179,7 +192,7 @@ static int states_finite(const double *v)
    points). */
 static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
 {
-    time_functions_at(m, t);
+    derivative_time_functions_at(m, t);
     sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
     if (states_finite(dx))
         return SK_OK;
@@ -190,10 +203,14 @@ static int derivatives_at(SkModel *m, double t, const double *x, double *dx)
    sk_stage they need, the same bits) at (m->time, X); the other outputs and the connected
    inputs are left stale (m->dirty = SK_DIRTY_OUTPUTS: DX holds the derivatives). The caller
    checks what it reads and evaluates the whole stage (sk_refresh with m->dirty = 1) to
-   report a non-finite value as the stage reports it. */
-void sk_stage_cut(SkModel *m, SkStageFn cut)
+   report a non-finite value as the stage reports it. all_tf: `cut` reads time functions
+   that the derivatives do not. */
+void sk_stage_cut(SkModel *m, SkStageFn cut, int all_tf)
 {
-    time_functions_at(m, m->time);
+    if (all_tf)
+        time_functions_at(m, m->time);
+    else
+        derivative_time_functions_at(m, m->time);
     cut(m->time, m->X, m->U, m->Y, m->P, m->K, m->TF, m->DX);
     m->dirty = SK_DIRTY_OUTPUTS;
 }
@@ -395,7 +412,7 @@ static inline int rk4_steps(SkModel *m, double t, double dt, int substeps, SkEva
    step and then runs the step again with derivatives_at, which reports it */
 static int derivatives_unchecked(SkModel *m, double t, const double *x, double *dx)
 {
-    time_functions_at(m, t);
+    derivative_time_functions_at(m, t);
     sk_derivatives_only(t, x, m->U, m->P, m->K, m->TF, dx);
     return 0;
 }

@@ -94,8 +94,11 @@ typedef struct {
     /* the parts of sk_stage that change less often than it is evaluated (no nested FMUs) */
     double K[SK_DIM(SK_NK)];     /* constants: set by the refresh while not running; after
                                     that, the parameters they come from are fixed */
-    double TF[SK_DIM(SK_NTF)];   /* time functions at time tf_time (NaN: none) */
+    double TF[SK_DIM(SK_NTF)];   /* time functions at time tf_time (NaN: none): all of them
+                                    if tf_all, else those the derivatives read (the others
+                                    stale) */
     double tf_time;
+    int tf_all;
     /* RK4 work */
     double k1[SK_DIM(SK_NX)], k2[SK_DIM(SK_NX)], k3[SK_DIM(SK_NX)], k4[SK_DIM(SK_NX)];
     double xs[SK_DIM(SK_NX)];
@@ -140,6 +143,9 @@ typedef struct {
    derivatives at (t, X) */
 void sk_constants(const double *P, double *K);
 void sk_time_functions(double t, const double *P, const double *K, double *TF);
+/* the time functions sk_derivatives_only reads (the lines of sk_time_functions they need: the
+   same bits), the other TF elements left as they were */
+void sk_derivative_time_functions(double t, const double *P, const double *K, double *TF);
 void sk_stage(double t, const double *X, double *U, double *Y, const double *P, const double *K,
               const double *TF, double *DX);
 /* the derivatives of sk_stage alone (the lines of sk_stage they need: the same bits) */
@@ -173,7 +179,9 @@ int sk_reset(SkModel *m); /* fmiReset: defaults back, nested FMUs reset */
 int sk_refresh(SkModel *m);
 int sk_outputs(SkModel *m, double t);
 int sk_derivatives(SkModel *m);
-void sk_stage_cut(SkModel *m, SkStageFn cut);
+/* all_tf nonzero: `cut` reads time functions sk_derivatives_only does not (the stage cut's
+   sk_stage_cut_all_time_functions) */
+void sk_stage_cut(SkModel *m, SkStageFn cut, int all_tf);
 int sk_event_indicators(SkModel *m, double *g); /* the SK_NG indicators at (time, X) */
 int sk_advance(SkModel *m, double t, double h, int substeps, double t_end);
 int sk_advance_mode(SkModel *m, double t, double h, int substeps, double t_end, int mode);
