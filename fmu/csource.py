@@ -99,6 +99,10 @@ class CPrinter:
     def __init__(self, names: dict):
         super().__init__({"user_functions": PORTABLE_FUNCTIONS})
         self.symbol_names = names
+        #: (Piecewise, slot) -> [(C name, expression)]: assignments evaluated first where
+        #: that branch is (slot ("e", k): the expression of the k-th pair, ("c", k): its
+        #: condition), as ``(a = ..., b = ..., branch)``: values only one branch needs
+        self.branch_assignments: dict = {}
 
     def _print_Symbol(self, expr):
         if expr in self.symbol_names:
@@ -122,9 +126,19 @@ class CPrinter:
         if expr.args[-1].cond != sp.true:
             raise ExportError(f"Piecewise without a default (True) branch cannot be written "
                               f"as C: {expr}")
-        text = self._print(expr.args[-1].expr)
-        for e, c in reversed(expr.args[:-1]):
-            text = f"(({self._print(c)}) ? ({self._print(e)}) : ({text}))"
+        def branch(slot, value):
+            text = self._print(value)
+            assigned = self.branch_assignments.get((expr, slot))
+            if assigned:
+                text = ", ".join([*(f"{n} = {self._print(v)}" for n, v in assigned), text])
+            return text
+
+        last = len(expr.args) - 1
+        text = branch(("e", last), expr.args[-1].expr)
+        for k in reversed(range(last)):
+            e, c = expr.args[k]
+            cond = self._print(c) if k == 0 else branch(("c", k), c)
+            text = f"(({cond}) ? ({branch(('e', k), e)}) : ({text}))"
         return text
 
 

@@ -285,28 +285,32 @@ class _Stage:
             lambda target: target.startswith("DX["))
         read = set(re.findall(r"\bTF\[\d+\]", "\n".join(derivatives_only)))
         time_functions, derivative_times = self._body(
-            times, [(self.c_names[s], s) for s in times], "c", read.__contains__)
+            times, [(self.c_names[s], s) for s in times], "c", read.__contains__, sink=True)
         return (self._body(constants, [(self.c_names[s], s) for s in constants], "c")[0],
                 time_functions, stage, derivatives_only, derivative_times, len(constants),
                 len(times))
 
-    def _body(self, named: list, stores: list, prefix: str, only=None) -> list:
+    def _body(self, named: list, stores: list, prefix: str, only=None, sink=False) -> list:
         """C lines of one function: the ``named`` values and the ``stores``; the hoisted
         values a function computes are its locals (``k<i>``, ``s<i>``) before their store.
-        With ``only`` (a test of a store's target), also the lines of the stores it keeps:
-        :func:`_straight_line`."""
+        With ``only`` (a test of a store's target), also the lines of the stores it keeps;
+        ``sink``: values one branch alone needs are computed in it (:func:`_straight_line`)."""
         own = set(named)
         c_names = {s: n for s, n in self.c_names.items() if s not in own}
-        return _straight_line({s: self.defs[s] for s in named}, stores, c_names, prefix, only)
+        return _straight_line({s: self.defs[s] for s in named}, stores, c_names, prefix, only,
+                              sink)
 
 
 def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: str,
-                   only=None) -> list:
+                   only=None, sink=False) -> list:
     """C lines of function bodies: the ``named`` values (symbol -> expression) and the
     ``stores`` (C target, expression) after one ``sympy.cse``; temporaries in dependency
     order, then the stores, so that no store can alias a later load. Returns [body], or with
     ``only`` (a test of a store's target) [body, the body of the kept stores alone]: the same
-    lines, those the kept stores do not need left out, so their values are the same bits."""
+    lines, those the kept stores do not need left out, so their values are the same bits.
+    ``sink``: in each body, a temporary that only one conditional branch of a Piecewise
+    needs (:func:`_branch_homes`) is assigned in that branch, evaluated only where it is
+    (the same operations on the same values where it is: the same bits)."""
     syms = list(named)
     temps, reduced = sp.cse([named[s] for s in syms] + [e for _, e in stores],
                             symbols=sp.numbered_symbols(prefix))
@@ -320,9 +324,65 @@ def _straight_line(named: dict, stores: Sequence[tuple], c_names: dict, prefix: 
     bodies = []
     for chosen in [stored] + ([[s for s in stored if only(s[0])]] if only else []):
         order = _dependency_order(values, [e for _, e in chosen])
-        bodies.append([lines[sym] for sym in order] +
-                      [f"    {target} = {printer.doprint(e)};" for target, e in chosen])
+        homes = _branch_homes(values, order, [e for _, e in chosen]) if sink else {}
+        if not homes:
+            bodies.append([lines[sym] for sym in order] +
+                          [f"    {target} = {printer.doprint(e)};" for target, e in chosen])
+            continue
+        sunk = CPrinter(c_names)
+        for sym in order:  # in dependency order: each after the values it uses
+            if sym in homes:
+                sunk.branch_assignments.setdefault(homes[sym], []).append(
+                    (str(sym), values[sym]))
+        bodies.append([f"    double {sym}; /* assigned in the branch that needs it */"
+                       if sym in homes else f"    const double {sym} = "
+                       f"{sunk.doprint(values[sym])};" for sym in order] +
+                      [f"    {target} = {sunk.doprint(e)};" for target, e in chosen])
     return bodies
+
+
+def _branch_homes(values: dict, order: list, roots: Sequence[sp.Expr]) -> dict:
+    """{temporary: (Piecewise, slot)} for the temporaries of ``order`` (in dependency order,
+    values: symbol -> expression) that a single conditional branch needs: every use of it,
+    in the later temporaries and the ``roots`` (the stores), lies inside that branch of
+    that Piecewise (slot ("e", k): the expression of its k-th pair, ("c", k), k > 0: the
+    condition), directly or through temporaries assigned there. The deepest such branch;
+    a temporary some store or unconditional code needs has none. E.g. the brush's contact
+    angle: sin and cos of it only in the contact case that needs them."""
+    position = {s: k for k, s in enumerate(order)}
+    paths: dict = {}  # temporary -> the branches its uses share, outermost first
+
+    def uses(expr, path, found):
+        """found[s]: the paths (tuples of (Piecewise, slot)) of each use of a temporary"""
+        if expr in position:
+            found.setdefault(expr, []).append(path)
+            return
+        if isinstance(expr, sp.Piecewise):
+            for k, (e, c) in enumerate(expr.args):
+                uses(c, path if k == 0 else path + ((expr, ("c", k)),), found)
+                uses(e, path + ((expr, ("e", k)),), found)
+            return
+        for a in expr.args:
+            uses(a, path, found)
+
+    found: dict = {}
+    for root in roots:
+        uses(root, (), found)
+    for sym in reversed(order):  # its users, later in the order, have their paths
+        common = None
+        for path in found.get(sym, [()]):
+            common = path if common is None else common[:_common_length(common, path)]
+        paths[sym] = common or ()
+        uses(values[sym], paths[sym], found)
+    return {s: p[-1] for s, p in paths.items() if p}
+
+
+def _common_length(a: tuple, b: tuple) -> int:
+    """The length of the longest common prefix of a and b."""
+    n = 0
+    while n < len(a) and n < len(b) and a[n] == b[n]:
+        n += 1
+    return n
 
 
 #: the functions whose calls _share_calls shares: costly enough to skip for a comparison

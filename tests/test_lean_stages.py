@@ -197,12 +197,42 @@ def test_derivative_time_functions_are_the_time_functions_cut_to_the_derivatives
     stored = re.findall(r"^    (TF\[\d+\]) = ", lean, re.M)
     assert read and sorted(stored) == sorted(read)  # each once, all that the derivatives read
     assert set(re.findall(r"^    (TF\[\d+\]) = ", full, re.M)) > read  # outputs read others
-    body = [ln for ln in lean.splitlines() if ln.startswith("    const double")]
-    full_lines = set(full.splitlines())
-    assert body and all(ln in full_lines for ln in body)  # the time functions' own lines
-    assert len(body) < len([ln for ln in full.splitlines() if ln.startswith("    const double")])
+    definitions = dict(re.findall(r"^    const double (\w+) = (.*);$", full, re.M))
+    # the time functions' own lines; those one branch alone needs are assigned in it
+    sunk = re.findall(r"^    double (\w+); /\* assigned in the branch", lean, re.M)
+    assert sunk and all(f"{n} = {definitions[n]}" in lean for n in sunk)
+    body = re.findall(r"^    const double (\w+) = (.*);$", lean, re.M)
+    for name, value in body:
+        for n in sunk:
+            value = value.replace(f"{n} = {definitions[n]}, ", "")
+        assert definitions[name] == value, name
+    assert len(body) + len(sunk) < len(definitions)
     assert lean.count("/") < full.count("/")  # fewer divisions
-    assert "sk_cos(" in lean and "sk_sin(" in lean  # the brush's angle: its load needs it
+    # the brush's contact angle: sin and cos of it only in the contact case that needs them
+    angle = re.search(r"^    const double c\d+ = .*sk_sin.*$", lean, re.M)[0]
+    assert lean.count("sk_sin(") == angle.count("sk_sin(") == 1 and \
+        angle.index("sk_sin(") > angle.index(" : ")
+
+
+def test_values_assigned_in_their_branch_change_no_bit(monkeypatch):
+    """The time functions that one branch alone needs are assigned in it (the brush's contact
+    angle, the whole stage's contact geometry): the results are those of the C generated
+    without, run with whole stages (the loop as it was), bit for bit."""
+    from fmu import build, stage
+    from fmu.compiled import build_library
+    systems = [duct_cleaning("reproduction"),
+               duct_cleaning("reproduction", tracker="observer", motor_lag=True)]
+    sunk = [CompiledEngine(s).run(0.0, 6.0, 1e-3, record=r) for s in systems
+            for r in (None, BENCHMARK_RECORD)]
+    monkeypatch.setattr(stage, "_branch_homes", lambda *args: {})
+    monkeypatch.setattr(stage, "_TEMPLATES", {})
+    for k, system in enumerate(systems):
+        model = FusedModel(system, exposed_inputs=[])
+        assert "assigned in the branch" not in model.sources()["sk_model.c"]
+        reference = CompiledEngine(system, lean=False)
+        reference.lib, _ = build_library(model, build.find_compiler())
+        for j, record in enumerate((None, BENCHMARK_RECORD)):
+            assert_bits(sunk[2 * k + j], reference.run(0.0, 6.0, 1e-3, record=record))
 
 
 @pytest.mark.parametrize("every", [1e-3, 7e-3])
