@@ -123,8 +123,10 @@ def _add_run(subparsers):
                         "each macro step its longest step (rtol default 1e-6, atol 1e-9); "
                         "summary.json and the figure name the solver")
     one.add_argument("--tolerance", type=positive_float, default=None,
-                     help="CVode's relative tolerance (default: the FMU's default experiment, "
-                          "else 1e-6)")
+                     help="model exchange: CVode's relative tolerance (default: the FMU's "
+                          "default experiment, else 1e-6); co-simulation: the relative "
+                          "tolerance given to the FMU's own solver (default: the FMU's "
+                          "default experiment, else none)")
     one.add_argument("--substeps", type=positive_int, default=None,
                      help="model exchange with RK4: steps per macro step (default 1)")
     files = p.add_argument_group("FMUs of a file run (a single FMU or an SSP system)")

@@ -375,9 +375,15 @@ class FMUComponent(Component):
             raise ValueError(f"{self.name}: solver {solver!r} is for model exchange; "
                              f"{self.path.name} is loaded for co-simulation (kind='me' to "
                              f"integrate it here)")
-        if tolerance is None:
-            de = md.defaultExperiment
-            tolerance = float(de.tolerance) if de is not None and de.tolerance else 1e-6
+        de = md.defaultExperiment
+        default = float(de.tolerance) if de is not None and de.tolerance else None
+        if self.kind == "cs":  # passed to the FMU's own solver, as fmpy does (None: not
+            # defined: toleranceDefined false)
+            tolerance = default if tolerance is None else tolerance
+            if tolerance is None:
+                return solver, None
+        elif tolerance is None:
+            tolerance = 1e-6 if default is None else default
         elif solver != "cvode":
             raise ValueError(f"{self.name}: tolerance is CVode's; give solver='cvode' with it "
                              f"(RK4 has a fixed step: substeps)")
@@ -772,11 +778,14 @@ class FMUComponent(Component):
         self._apply_start_values(start_time)
         self.termination, self._ended_u = None, None
         self._close_cvode()
+        # a co-simulation FMU's own solver gets the relative tolerance (model exchange: our
+        # integrator's, not the FMU's)
+        tolerance = self.tolerance if self.kind == "cs" else None
         if self.fmi_version == 2:
-            self._call(start_time, f.setupExperiment, None, start_time)
+            self._call(start_time, f.setupExperiment, tolerance, start_time)
             self._call(start_time, f.enterInitializationMode)
         else:
-            self._call(start_time, f.enterInitializationMode, None, start_time)
+            self._call(start_time, f.enterInitializationMode, tolerance, start_time)
         self._mode = "initialization"
 
     def _apply_start_values(self, t) -> None:

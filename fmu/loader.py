@@ -29,8 +29,11 @@ def load(path, name: Optional[str] = None, *, kind: Optional[str] = None, subste
     max_discard_retries: halvings of the step after a Discard (0: a Discard is an error).
     event_tolerance [s]: width of the final bracket of a state event located by bisection.
     solver: model exchange, 'rk4' (fixed step) or 'cvode' (SUNDIALS CVode, BDF, variable
-    step). tolerance: CVode's relative tolerance (default: the DefaultExperiment's, else
-    1e-6; absolute tolerance: tolerance x the state's nominal value). event_mode: FMI 3.0
+    step). tolerance: model exchange, CVode's relative tolerance (default: the
+    DefaultExperiment's, else 1e-6; absolute tolerance: tolerance x the state's nominal
+    value); co-simulation, the relative tolerance the FMU's own solver is given
+    (``fmi2SetupExperiment`` / ``fmi3EnterInitializationMode``; default: the
+    DefaultExperiment's, as fmpy passes it, else none: toleranceDefined false). event_mode: FMI 3.0
     co-simulation in Event Mode at the FMU's events (needs hasEventMode). logging_on: ask the
     FMU for debug logging. strip_prefix: removed from input/output variable names before they
     become port names (``load(p, strip_prefix="motor.")`` turns ``motor.tau_cmd[1..2]`` into

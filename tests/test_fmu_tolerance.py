@@ -246,3 +246,48 @@ def test_model_description_offers_the_exported_rtol(tmp_path, version):
             warnings.simplefilter("error")
             md = read_model_description(str(path), validate=True)
         assert md.defaultExperiment.tolerance == tolerance
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_load_passes_a_tolerance_to_a_co_simulation_fmu(tmp_path, version):
+    # our importer as fmpy: the tolerance given to fmu.load (default: the DefaultExperiment's)
+    # reaches the FMU's solver; the same FMU, steps and tolerance give fmpy's values
+    import fmu
+    system = pendulum()
+    path = export_dopri5(system, tmp_path / "pend.fmu", version, step=1.0, stop_time=20.0)
+    ref = system.simulate(0.0, 20.0, 1.0, 1.0, ["p.angle"], engine="compiled",
+                          solver={"method": "dopri5", "rtol": 1e-13, "atol": 1e-16})
+    errors = {}
+    for tol in (1e-4, None, 1e-9):  # None: the DefaultExperiment's, the exported 1e-7
+        loaded = fmu.load(path, "pend", tolerance=tol, strip_prefix="p.")
+        assert loaded.kind == "cs" and loaded.tolerance == (RTOL if tol is None else tol)
+        s = System("loaded")
+        s.add(loaded)
+        r = s.simulate(0.0, 20.0, 1.0, 1.0, ["pend.angle"])
+        assert list(loaded.fmu_log) == []
+        theirs, _ = run(path, 20.0, 1.0, ["p.angle"], tolerance=tol)
+        assert np.max(np.abs(r["pend.angle"] - theirs["p.angle"])) <= 1e-15
+        errors[tol] = float(np.max(np.abs(r["pend.angle"] - ref["p.angle"])))
+    assert errors[1e-4] > 300 * errors[None] > 9000 * errors[1e-9] > 0, errors
+    for bad in (-1.0, 0.0, 2.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match=r"pend: tolerance must be in \(0, 1\)"):
+            fmu.load(path, "pend", tolerance=bad)
+
+
+def test_fmu_load_without_a_default_tolerance_defines_none(tmp_path):
+    # an RK4 FMU (no DefaultExperiment tolerance): no tolerance is passed unless given; given
+    # one, the FMU keeps its steps and says once that it ignores it
+    import fmu
+    system = pendulum()
+    path = export(system, tmp_path / "rk4.fmu", fmi_version=2, step=0.01, stop_time=1.0)
+    assert read_model_description(str(path)).defaultExperiment.tolerance is None
+    runs = {}
+    for tol in (None, 1e-8):
+        loaded = fmu.load(path, "pend", tolerance=tol, strip_prefix="p.")
+        assert loaded.tolerance == tol
+        s = System("loaded")
+        s.add(loaded)
+        runs[tol] = s.simulate(0.0, 1.0, 0.01, 0.01, ["pend.angle"])["pend.angle"]
+        ignored = [m for m in loaded.fmu_log if "tolerance" in str(m)]
+        assert len(ignored) == (0 if tol is None else 1), list(loaded.fmu_log)
+    assert np.array_equal(runs[None], runs[1e-8])
