@@ -172,6 +172,24 @@ def test_figure8_has_every_panel_curve_label_and_legend():
     assert log_axis.get_major_formatter()(1e-3) == "10\u207b\u00b3"
 
 
+def test_figure8_prints_the_summarys_extremes_of_every_step():
+    # the run's summary is of every step; the output points drawn may miss the sample of an
+    # extreme (a 1 ms peak between 10 ms points): the figure prints the summary's numbers
+    from cosim.duct.metrics import metric_names
+    result = _run_like()
+    ex, ey = metric_names(10.0)[:2]
+    summary = dict(SUMMARY, **{ex: 12.3456, ey: 0.0789, "min_tip_margin": 0.0123})
+    panels = build_figure8(result, 5.0, 10.0, summary).axes
+    assert [a.child_axes[0].texts[0].get_text() for a in panels[2:4]] == [
+        "after 10 s: max 12.3 mm", "after 10 s: max 0.0789 mm"]
+    assert panels[7].get_title() == "(h) normal loads; lowest tip margin 0.01 (0: tips over)"
+    # without a summary: the drawn points' own extremes
+    panels = build_figure8(result, 5.0, 10.0).axes
+    steady = result["time"] >= 10.0
+    assert panels[2].child_axes[0].texts[0].get_text() == (
+        f"after 10 s: max {1e3 * np.abs(result['tracker.error[1]'][steady]).max():.3g} mm")
+
+
 def test_decade_labels_are_plain_text_powers_of_ten():
     assert [decade_label(v) for v in (1e-6, 0.1, 1.0, 10.0, 1e12)] == [
         "10\u207b\u2076", "10\u207b\u00b9", "10\u2070", "10\u00b9", "10\u00b9\u00b2"]

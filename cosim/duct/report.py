@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .metrics import metric_names
+
 log = logging.getLogger(__name__)
 
 #: the paper's claim: position errors within about 4 mm
@@ -159,7 +161,9 @@ def build_figure8(result: np.ndarray, tau_limit: float, transient: float = 10.0,
     (before ``transient`` [s], not judged) shaded and a zoom of the steady error; side torques
     with the wheel-side limit [N.m]; lateral wheel forces [N]; the feasibility monitors
     (traction use per wheel, tip margin). ``summary`` (the main job's) names the run in the
-    title and puts its status and reasons on the figure when not ok."""
+    title, puts its status and reasons on the figure when not ok, and gives the printed
+    extremes (the steady errors' maxima, the lowest tip margin: of every step, which the
+    drawn output points may miss); without it they are the drawn points'."""
     import matplotlib
     with matplotlib.rc_context(_STYLE):
         return _figure8(result, tau_limit, transient, summary or {})
@@ -193,7 +197,9 @@ def _figure8(result, tau_limit, transient, summary):
         if steady.any() and len(e):
             zoom = a.inset_axes([0.42, 0.56, 0.55, 0.36])
             zoom.plot(*envelope(t[steady], e[steady]), "C3", lw=0.6)
-            zoom.text(0.02, 0.95, f"after {transient:g} s: max {np.abs(e[steady]).max():.3g} mm",
+            # the summary's maximum is of every step; the drawn points may miss its sample
+            worst = summary.get(metric_names(transient)[k - 1], np.abs(e[steady]).max())
+            zoom.text(0.02, 0.95, f"after {transient:g} s: max {worst:.3g} mm",
                       transform=zoom.transAxes, fontsize=7, va="top")
             zoom.tick_params(labelsize=6)
             zoom.grid(True, alpha=0.3)
@@ -227,8 +233,8 @@ def _figure8(result, tau_limit, transient, summary):
         a.plot(*envelope(t, result[f"platform.N_required[{i}]"]), lw=0.6, label=f"N {name}")
     a.axhline(0.0, color="C3", ls="--", lw=1, label="lift-off")
     a.set_ylabel("required normal load [N]")
-    a.set_title(f"(h) normal loads; lowest tip margin {result['platform.tip_margin'].min():.2f}"
-                f" (0: tips over)")
+    lowest = summary.get("min_tip_margin", result["platform.tip_margin"].min())  # every step
+    a.set_title(f"(h) normal loads; lowest tip margin {lowest:.2f} (0: tips over)")
     a.legend(ncol=3, fontsize=7, loc="upper right")
     for a in ax[1:, :].ravel():
         a.set_xlabel("time [s]")
