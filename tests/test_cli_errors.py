@@ -53,8 +53,10 @@ def test_default_logging_keeps_third_party_quiet():
     configure_logging(0)
 
 
-def test_a_closed_pipe_is_not_an_error(monkeypatch, capsys):
-    """`cosim info x | head`: the reader leaves early; the command ends quietly, exit 0."""
+def test_a_closed_pipe_is_not_an_error(capsys, monkeypatch):
+    """`cosim info x | head`: the reader leaves early; the command ends quietly, exit 0.
+    (capsys first: torn down last, after monkeypatch has put back its stream; the other
+    order leaves sys.stdout a closed capture stream for the tests after, under -s.)"""
     from cosim import cli
 
     class ClosedPipe:
