@@ -172,7 +172,10 @@ def _tables(model) -> list[str]:
             str(comp.fmi_version), _s(cname), _s(comp.path.name),
             _s(md.coSimulation.modelIdentifier), _s(md.guid), str(len(ins)), str(len(outs)), str(len(starts)),
             f"nest{k}_in" if ins else "NULL", f"nest{k}_out" if outs else "NULL",
-            f"nest{k}_start" if starts else "NULL"]) + "}")
+            f"nest{k}_start" if starts else "NULL",
+            # the tolerance the component has (fmu.load's), as the Python engines give it
+            "0" if comp.tolerance is None else "1",
+            _c(0.0 if comp.tolerance is None else comp.tolerance)]) + "}")
     L.append("const SkNestInfo sk_nest_info[SK_NFMU] = {\n" + ",\n".join(infos) + "\n};")
     return L
 

@@ -291,3 +291,28 @@ def test_fmu_load_without_a_default_tolerance_defines_none(tmp_path):
         ignored = [m for m in loaded.fmu_log if "tolerance" in str(m)]
         assert len(ignored) == (0 if tol is None else 1), list(loaded.fmu_log)
     assert np.array_equal(runs[None], runs[1e-8])
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_nested_fmu_gets_the_tolerance_it_was_loaded_with(tmp_path, version):
+    # a DOPRI5 FMU inside a system: the compiled engine and the exported FMU nest it
+    # (fmu.nesting) and give it the tolerance its component has, as the Python engine does
+    import fmu
+    from blocks import Gain
+    inner = export_dopri5(pendulum(), tmp_path / "pend.fmu", version, step=1.0, stop_time=20.0)
+    runs = {}
+    for tol in (1e-4, 1e-9):
+        s = System("outer")
+        s.add(fmu.load(inner, "pend", tolerance=tol, strip_prefix="p."))
+        s.add(Gain("g", k=2.0))
+        s.connect("pend.angle", "g.u")
+        python = s.simulate(0.0, 20.0, 1.0, 1.0, ["g.y"])
+        compiled = s.simulate(0.0, 20.0, 1.0, 1.0, ["g.y"], engine="compiled")
+        outer = export(s, tmp_path / f"outer{version}_{tol:g}.fmu", fmi_version=2, step=1.0,
+                       stop_time=20.0)
+        theirs, messages = run(outer, 20.0, 1.0, ["g.y"])
+        assert messages == []
+        for other in (compiled["g.y"], theirs["g.y"]):
+            assert np.max(np.abs(other - python["g.y"])) <= 1e-15, tol
+        runs[tol] = python["g.y"]
+    assert np.max(np.abs(runs[1e-4] - runs[1e-9])) > 1e-6  # each tolerance is used

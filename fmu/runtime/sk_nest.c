@@ -527,13 +527,16 @@ int sk_nest_begin(SkModel *m, double start_time)
         }
         if (f->c3) {
             if ((status = check(m, f, "fmi3EnterInitializationMode",
-                                (int)f->enter_init3(f->c3, fmi3False, 0.0, start_time, fmi3False,
-                                                    0.0), start_time)) != SK_OK)
+                                (int)f->enter_init3(f->c3, info->tolerance_defined ? fmi3True
+                                                    : fmi3False, info->tolerance, start_time,
+                                                    fmi3False, 0.0), start_time)) != SK_OK)
                 return status;
         } else {
             if ((status = check(m, f, "fmi2SetupExperiment",
-                                (int)f->setup_experiment(f->c, fmi2False, 0.0, start_time,
-                                                         fmi2False, 0.0), start_time)) != SK_OK)
+                                (int)f->setup_experiment(f->c, info->tolerance_defined ?
+                                                         fmi2True : fmi2False, info->tolerance,
+                                                         start_time, fmi2False, 0.0),
+                                start_time)) != SK_OK)
                 return status;
             if ((status = check(m, f, "fmi2EnterInitializationMode", (int)f->enter_init(f->c),
                                 start_time)) != SK_OK)

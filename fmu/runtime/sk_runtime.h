@@ -242,6 +242,9 @@ typedef struct {
     int n_in, n_out, n_start;
     const SkNestVar *in, *out;
     const SkNestStart *start;
+    int tolerance_defined;       /* the relative tolerance its component was loaded with */
+    double tolerance;            /* (fmu.load's: the DefaultExperiment's by default), given
+                                    to its setupExperiment / enterInitializationMode */
 } SkNestInfo;
 /* generated (sk_model.c) */
 extern const SkNestInfo sk_nest_info[SK_NFMU];
