@@ -235,7 +235,26 @@ def check_figure8_drawn_in_two_is_savefig_byte_for_byte(folder, status):
     assert [r.getMessage() for r in records] == [
         f"the figure's halves overlap at pixel row {row // 2}: drawn whole"]
     fig.canvas.draw()
-    assert np.array_equal(wrong, np.asarray(fig.canvas.buffer_rgba()))
+    whole = np.array(fig.canvas.buffer_rgba())
+    assert np.array_equal(wrong, whole)
+    # the child drawing the lower half dies: the figure is drawn here, whole, and it says so
+    import os
+    import signal
+    parent, drawn_without = os.getpid(), report._drawn_without
+
+    def dying(figure, hidden):
+        if os.getpid() != parent:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return drawn_without(figure, hidden)
+
+    report._drawn_without = dying
+    try:
+        records.clear()
+        assert np.array_equal(report.draw_in_two(fig, lower, row), whole)
+    finally:
+        report._drawn_without = drawn_without
+    assert len(records) == 1 and records[0].levelname == "WARNING"
+    assert "was ended by signal 9 without an answer; drawn whole here" in records[0].getMessage()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="draw_in_two forks on Linux only")

@@ -289,7 +289,13 @@ def draw_in_two(fig, lower, row: int) -> np.ndarray:
     try:
         pixels = _drawn_without(fig, lower)
     finally:
-        below = half.result()
+        try:
+            below = half.result()
+        except ChildProcessError as err:  # the child died (a signal): the figure drawn here
+            log.warning("%s; drawn whole here", err)
+            below = False
+    if below is False:
+        return _drawn_without(fig, ())
     if below is None or not (pixels[row:] == blank).all():
         log.info("the figure's halves overlap at pixel row %d: drawn whole", row)
         return _drawn_without(fig, ())
