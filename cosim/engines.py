@@ -457,6 +457,8 @@ class MonolithicEngine(PythonEngine):
         for comp in self.blocks:
             try:
                 rates += comp.derivatives(t, comp.x)
+            except SimulationError:
+                raise
             except Exception as err:  # named by block, as the other engines' failures are
                 raise SimulationError(f"{comp.name}: {type(err).__name__} in its derivatives "
                                       f"at t = {t:.9g} s: {err}", time=t,

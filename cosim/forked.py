@@ -39,6 +39,11 @@ from typing import Callable, Optional
 log = logging.getLogger(__name__)
 
 
+class ChildEndedError(ChildProcessError):
+    """The child making a call ended without an answer (a signal, a crash). An OSError, as
+    the command line reports errors of files and processes (cosim.cli: exit 2)."""
+
+
 def fork_is_safe() -> bool:
     """Whether this process may fork a child that runs Python: Linux (macOS's system
     libraries are not fork-safe, Windows cannot fork) and no thread besides the main one."""
@@ -66,17 +71,19 @@ class ForkedCall:
         for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
             if stream is not None:
                 stream.flush()
-        task_r, self._task_w = os.pipe()
-        self._answer_r, answer_w = os.pipe()
+        fds: list = []
         try:
+            fds += os.pipe()  # the task: read by the child
+            fds += os.pipe()  # the answer: written by the child
             pid = os.fork()
-        except OSError as err:  # no process to be had (a limit): the call is made here
-            for fd in (task_r, self._task_w, self._answer_r, answer_w):
+        except OSError as err:  # no pipe or process to be had (a limit): the call is made here
+            for fd in fds:
                 os.close(fd)
             log.info("%s: made in this process (fork failed: %s)", what, err)
             if _answers:
                 self._call_here(prepare)
             return
+        task_r, self._task_w, self._answer_r, answer_w = fds
         if pid == 0:  # the child: never returns
             os.close(self._task_w)
             os.close(self._answer_r)
@@ -125,7 +132,7 @@ class ForkedCall:
     def result(self):
         """Wait for the call; its value, or the exception it raised (raised here, its
         traceback in the child as a note). RuntimeError if it was never started,
-        ChildProcessError if the child ended without an answer."""
+        :class:`ChildEndedError` if the child ended without an answer."""
         if self._local is not None:
             kind, value = self._local
             self._local = None
@@ -135,9 +142,9 @@ class ForkedCall:
         if self._sent is None:
             raise RuntimeError(f"{self.what}: the call was never started")
         answer, ended = self._wait()
-        if answer is None:  # an OSError: the command line reports it as one (cosim.cli)
-            raise ChildProcessError(f"{self.what}: the process making it (pid {self.pid}) "
-                                    f"{ended} without an answer")
+        if answer is None:
+            raise ChildEndedError(f"{self.what}: the process making it (pid {self.pid}) "
+                                  f"{ended} without an answer")
         kind, value, text = answer
         if kind == "ok":
             return value

@@ -19,8 +19,6 @@ from .duct.presets import DURATION, STEP, TRANSIENT
 # numpy, the sweep machinery and the metrics are imported by the functions that run a sweep,
 # not here: building the `cosim` command's parser (every command, `cosim run` too) imports
 # this module, and a warm `cosim run duct-cleaning` forks its figure's process before numpy
-#: the --scenario default, as cosim.sweeps.sweep's (tests/test_sweep_cli.py checks they agree)
-DEFAULT_SCENARIO = "cosim.duct.scenarios.duct_cleaning"
 
 
 def parse_value(text: str):
@@ -97,8 +95,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sweep", help="run a scenario over a parameter grid or random samples (Dask)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                   help="builder of the System, 'package.module.function' (default %(default)s)")
+    p.add_argument("--scenario", default=None,
+                   help="builder of the System, 'package.module.function' (default: "
+                        "cosim.sweeps.DEFAULT_SCENARIO, the duct-cleaning scenario)")
     p.add_argument("--grid", action="append", metavar="NAME=VALUES",
                    help="grid axis, e.g. brush.F_s=0:100:11 or tracker.load_model=0,1 "
                         "(repeat; cartesian product)")
@@ -147,7 +146,9 @@ def run(args) -> int:
 
     from .duct.metrics import unit_of
     from .results import write_csv
-    from .sweeps import SweepInterrupted, plot_sweep, sweep
+    from .sweeps import DEFAULT_SCENARIO, SweepInterrupted, plot_sweep, sweep
+    if args.scenario is None:
+        args.scenario = DEFAULT_SCENARIO
     try:
         grid = _assignments(args.grid, parse_values, "--grid")
         samples = _assignments(args.sample, parse_distribution, "--sample")

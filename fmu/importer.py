@@ -375,22 +375,26 @@ class FMUComponent(Component):
             raise ValueError(f"{self.name}: solver {solver!r} is for model exchange; "
                              f"{self.path.name} is loaded for co-simulation (kind='me' to "
                              f"integrate it here)")
-        de = md.defaultExperiment
-        default = float(de.tolerance) if de is not None and de.tolerance else None
-        if self.kind == "cs":  # passed to the FMU's own solver, as fmpy does (None: not
-            # defined: toleranceDefined false)
-            tolerance = default if tolerance is None else tolerance
-            if tolerance is None:
+        source = "tolerance"
+        if tolerance is None:
+            de = md.defaultExperiment
+            if de is not None and de.tolerance:
+                tolerance, source = de.tolerance, f"{self.path.name}: DefaultExperiment tolerance"
+            elif self.kind == "cs":  # none: toleranceDefined false
                 return solver, None
-        elif tolerance is None:
-            tolerance = 1e-6 if default is None else default
-        elif solver != "cvode":
+            else:
+                tolerance = 1e-6
+        elif self.kind != "cs" and solver != "cvode":
             raise ValueError(f"{self.name}: tolerance is CVode's; give solver='cvode' with it "
                              f"(RK4 has a fixed step: substeps)")
-        tolerance = float(tolerance)
-        if not (math.isfinite(tolerance) and 0 < tolerance < 1):
-            raise ValueError(f"{self.name}: tolerance must be in (0, 1), got {tolerance!r}")
-        return solver, tolerance
+        # a co-simulation FMU's is passed to its own solver, as fmpy does
+        try:
+            value = float(tolerance)
+        except (TypeError, ValueError):
+            value = math.nan
+        if not (math.isfinite(value) and 0 < value < 1):
+            raise ValueError(f"{self.name}: {source} must be in (0, 1), got {tolerance!r}")
+        return solver, value
 
     def _choose_event_mode(self, event_mode) -> bool:
         if not event_mode:

@@ -316,3 +316,32 @@ def test_a_nested_fmu_gets_the_tolerance_it_was_loaded_with(tmp_path, version):
             assert np.max(np.abs(other - python["g.y"])) <= 1e-15, tol
         runs[tol] = python["g.y"]
     assert np.max(np.abs(runs[1e-4] - runs[1e-9])) > 1e-6  # each tolerance is used
+
+
+def test_fmu_load_passes_the_default_experiments_tolerance(tmp_path):
+    # a DefaultExperiment tolerance (1e-4) other than the exported rtol (1e-7): fmu.load's
+    # default passes it, as fmpy's does; a given tolerance replaces it
+    import re
+    import fmu
+    system = pendulum()
+    path = export_dopri5(system, tmp_path / "pend.fmu", 2, step=1.0, stop_time=20.0)
+    edited = tmp_path / "pend_1e-4.fmu"
+    with zipfile.ZipFile(path) as old, zipfile.ZipFile(edited, "w") as new:
+        for item in old.infolist():
+            data = old.read(item)
+            if item.filename == "modelDescription.xml":
+                data, n = re.subn(rb'(<DefaultExperiment[^>]*tolerance=")[^"]*"', rb'\g<1>1e-4"',
+                                  data)
+                assert n == 1
+            new.writestr(item, data)
+    runs = {}
+    for tol in (None, 1e-4, RTOL):
+        loaded = fmu.load(edited, "pend", tolerance=tol, strip_prefix="p.")
+        assert loaded.tolerance == (1e-4 if tol is None else tol)
+        s = System("loaded")
+        s.add(loaded)
+        runs[tol] = s.simulate(0.0, 20.0, 1.0, 1.0, ["pend.angle"])["pend.angle"]
+    assert np.array_equal(runs[None], runs[1e-4])
+    assert np.max(np.abs(runs[None] - runs[RTOL])) > 1e-6
+    theirs, _ = run(edited, 20.0, 1.0, ["p.angle"])  # fmpy, at the DefaultExperiment's
+    assert np.max(np.abs(runs[None] - theirs["p.angle"])) <= 1e-15

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.forked import ForkedCall
+from cosim.forked import ChildEndedError, ForkedCall
 
 ROOT = Path(__file__).resolve().parents[1]
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"),
@@ -87,7 +87,7 @@ def check_error_comes_back():
 def check_dead_child_is_named():
     with forked("figure8.png") as call:
         call.start(die)
-        with pytest.raises(ChildProcessError, match=rf"figure8.png: the process making it \(pid "
+        with pytest.raises(ChildEndedError, match=rf"figure8.png: the process making it \(pid "
                                                rf"{call.pid}\) was ended by signal "
                                                rf"{int(signal.SIGKILL)} without an answer"):
             call.result()
@@ -129,7 +129,7 @@ def check_now_calls_on_the_objects_at_the_fork():
         with pytest.raises(ValueError, match="no room on the disk"):
             call.result()
     with ForkedCall.now("figure8.png", die) as call:
-        with pytest.raises(ChildProcessError, match=rf"figure8.png: the process making it "
+        with pytest.raises(ChildEndedError, match=rf"figure8.png: the process making it "
                                                     rf"\(pid {call.pid}\) was ended by signal"):
             call.result()
     with ForkedCall.now("a file", sleep_then_answer) as call:

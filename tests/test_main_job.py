@@ -123,3 +123,25 @@ def test_a_figure_that_cannot_be_written_is_an_error_naming_it_after_the_results
     # what was computed is kept: the results and the summary were written before
     assert read_csv(out / "results.csv")["time"][-1] == pytest.approx(1.0)
     assert json.loads((out / "summary.json").read_text())["status"] == "ok"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="figure8's process forks on Linux only")
+def test_a_figure_process_that_dies_is_an_error_naming_it_after_the_results(tmp_path):
+    # the process drawing figure8 is killed (a signal, an out-of-memory kill): `cosim run`
+    # says so, exit 2, with results.csv and summary.json written
+    out = tmp_path / "out"
+    code = ("import os, signal, sys\n"
+            "import cosim.duct.report as report\n"
+            "def killed(*args, **kwargs):\n"
+            "    os.kill(os.getpid(), signal.SIGKILL)\n"
+            "report.figure8 = killed\n"
+            "from cosim.cli import main\n"
+            f"sys.exit(main(['run', 'duct-cleaning', '--stop', '1', '--out', {str(out)!r}]))\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 2, done.stderr
+    assert "cosim: error: figure8.png: the process making it (pid " in done.stderr
+    assert "was ended by signal 9 without an answer" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert read_csv(out / "results.csv")["time"][-1] == pytest.approx(1.0)
+    assert json.loads((out / "summary.json").read_text())["status"] == "ok"

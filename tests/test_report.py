@@ -190,6 +190,11 @@ def test_figure8_prints_the_summarys_extremes_of_every_step():
         f"after 10 s: max {1e3 * np.abs(result['tracker.error[1]'][steady]).max():.3g} mm")
 
 
+def test_figure8_writes_the_format_of_its_suffix(tmp_path):
+    path = figure8(_run_like(), tmp_path / "figure8.pdf", 5.0, 10.0, SUMMARY)
+    assert path.read_bytes()[:5] == b"%PDF-"
+
+
 def test_decade_labels_are_plain_text_powers_of_ten():
     assert [decade_label(v) for v in (1e-6, 0.1, 1.0, 10.0, 1e12)] == [
         "10\u207b\u2076", "10\u207b\u00b9", "10\u2070", "10\u00b9", "10\u00b9\u00b2"]
@@ -247,14 +252,21 @@ def check_figure8_drawn_in_two_is_savefig_byte_for_byte(folder, status):
             os.kill(os.getpid(), signal.SIGKILL)
         return drawn_without(figure, hidden)
 
-    report._drawn_without = dying
-    try:
-        records.clear()
-        assert np.array_equal(report.draw_in_two(fig, lower, row), whole)
-    finally:
-        report._drawn_without = drawn_without
-    assert len(records) == 1 and records[0].levelname == "WARNING"
-    assert "was ended by signal 9 without an answer; drawn whole here" in records[0].getMessage()
+    def failing(figure, hidden):
+        if os.getpid() != parent:
+            raise MemoryError("no room for the lower half")
+        return drawn_without(figure, hidden)
+
+    for child, message in ((dying, "was ended by signal 9 without an answer; drawn whole here"),
+                           (failing, "no room for the lower half; drawn whole here")):
+        report._drawn_without = child
+        try:
+            records.clear()
+            assert np.array_equal(report.draw_in_two(fig, lower, row), whole)
+        finally:
+            report._drawn_without = drawn_without
+        assert len(records) == 1 and records[0].levelname == "WARNING"
+        assert message in records[0].getMessage()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="draw_in_two forks on Linux only")

@@ -134,15 +134,17 @@ def figure8(result: np.ndarray, path, tau_limit: float, transient: float = 10.0,
             summary: dict | None = None, in_two: bool = True) -> Path:
     """Write :func:`build_figure8`'s figure to ``path`` (PNG, 1200 x 1300 px); returns the
     path. ``in_two``: its upper and lower halves drawn by two processes at once
-    (:func:`draw_in_two`, the same file); False: drawn whole here (matplotlib's savefig)."""
+    (:func:`draw_in_two`, the same file); False, or a path not ending in .png: drawn whole
+    here (matplotlib's savefig, the format from the suffix)."""
     import matplotlib
     from matplotlib.image import imsave
     path = Path(path)
     compress = {"compress_level": 1}  # zlib's fastest level
     with matplotlib.rc_context(_STYLE):
         fig = build_figure8(result, tau_limit, transient, summary)
-        if not in_two:
-            fig.savefig(path, dpi=DPI, pil_kwargs=compress)
+        if not in_two or path.suffix.lower() != ".png":  # another format: savefig's
+            fig.savefig(path, dpi=DPI, **({"pil_kwargs": compress}
+                                          if path.suffix.lower() == ".png" else {}))
             return path
         pixels = draw_in_two(fig, *lower_half(fig))
     # as savefig writes it: the same pixels, metadata and file
@@ -273,8 +275,10 @@ def draw_in_two(fig, lower, row: int) -> np.ndarray:
     child forked now draws the figure without its other artists, this process without
     ``lower``; the rows above ``row`` are this process's, the rest the child's. Where each
     leaves the other's rows blank (checked: the figure's background only) that is the whole
-    figure's drawing, pixel for pixel; otherwise (or not forked) the figure is drawn here,
-    whole."""
+    figure's drawing, pixel for pixel; otherwise (or not forked, or the child failed) the
+    figure is drawn here, whole. Not seen by the check: an artist of one half painting the
+    background's colour over the other's (an opaque white box across ``row``); figure8 has
+    none, and tests/test_report.py compares its file with the one-process file."""
     from cosim.forked import ForkedCall, fork_is_safe
     if not fork_is_safe():
         return _drawn_without(fig, ())
@@ -288,13 +292,13 @@ def draw_in_two(fig, lower, row: int) -> np.ndarray:
     half = ForkedCall.now("the lower half of a figure", lower_rows)
     try:
         pixels = _drawn_without(fig, lower)
-    finally:
-        try:
-            below = half.result()
-        except ChildProcessError as err:  # the child died (a signal): the figure drawn here
-            log.warning("%s; drawn whole here", err)
-            below = False
-    if below is False:
+    except BaseException:
+        half.close()  # waits for the child (its failure logged); this error is the one raised
+        raise
+    try:
+        below = half.result()
+    except Exception as err:  # the child failed or died: the figure drawn here, whole
+        log.warning("%s; drawn whole here", str(err).splitlines()[0])
         return _drawn_without(fig, ())
     if below is None or not (pixels[row:] == blank).all():
         log.info("the figure's halves overlap at pixel row %d: drawn whole", row)
