@@ -72,14 +72,31 @@ def export_dopri5(system, path, version, **kwargs):
                   solver={"method": "dopri5", "rtol": RTOL, "atol": ATOL}, **kwargs)
 
 
-@pytest.mark.parametrize("version", [2, 3])
-def test_dopri5_fmu_error_shrinks_with_the_importers_tolerance(tmp_path, version):
-    # communication steps of 1 s: DOPRI5's own steps are chosen by the error control, not
-    # cut short by the communication points
+def pendulum_dopri5(tmp_path, version):
+    """(the pendulum's Dormand-Prince FMU, 1 s steps over 20 s; the compiled engine's tight
+    reference of its angle, every 1 s)."""
     system = pendulum()
     path = export_dopri5(system, tmp_path / "pend.fmu", version, step=1.0, stop_time=20.0)
     ref = system.simulate(0.0, 20.0, 1.0, 1.0, ["p.angle"], engine="compiled",
                           solver={"method": "dopri5", "rtol": 1e-13, "atol": 1e-16})
+    return path, ref
+
+
+def run_loaded(path, tolerance, stop, h):
+    """(the angle of ``path`` loaded by fmu.load with ``tolerance``, run alone by the
+    co-simulation engine, a row every h; the loaded component)."""
+    import fmu
+    loaded = fmu.load(path, "pend", tolerance=tolerance, strip_prefix="p.")
+    s = System("loaded")
+    s.add(loaded)
+    return s.simulate(0.0, stop, h, h, ["pend.angle"])["pend.angle"], loaded
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_dopri5_fmu_error_shrinks_with_the_importers_tolerance(tmp_path, version):
+    # communication steps of 1 s: DOPRI5's own steps are chosen by the error control, not
+    # cut short by the communication points
+    path, ref = pendulum_dopri5(tmp_path, version)
     errors = {}
     for tol in (1e-4, None, 1e-9):  # None: the DefaultExperiment's, the exported 1e-7
         r, messages = run(path, 20.0, 1.0, ["p.angle"], tolerance=tol)
@@ -253,21 +270,15 @@ def test_fmu_load_passes_a_tolerance_to_a_co_simulation_fmu(tmp_path, version):
     # our importer as fmpy: the tolerance given to fmu.load (default: the DefaultExperiment's)
     # reaches the FMU's solver; the same FMU, steps and tolerance give fmpy's values
     import fmu
-    system = pendulum()
-    path = export_dopri5(system, tmp_path / "pend.fmu", version, step=1.0, stop_time=20.0)
-    ref = system.simulate(0.0, 20.0, 1.0, 1.0, ["p.angle"], engine="compiled",
-                          solver={"method": "dopri5", "rtol": 1e-13, "atol": 1e-16})
+    path, ref = pendulum_dopri5(tmp_path, version)
     errors = {}
     for tol in (1e-4, None, 1e-9):  # None: the DefaultExperiment's, the exported 1e-7
-        loaded = fmu.load(path, "pend", tolerance=tol, strip_prefix="p.")
+        angle, loaded = run_loaded(path, tol, 20.0, 1.0)
         assert loaded.kind == "cs" and loaded.tolerance == (RTOL if tol is None else tol)
-        s = System("loaded")
-        s.add(loaded)
-        r = s.simulate(0.0, 20.0, 1.0, 1.0, ["pend.angle"])
         assert list(loaded.fmu_log) == []
         theirs, _ = run(path, 20.0, 1.0, ["p.angle"], tolerance=tol)
-        assert np.max(np.abs(r["pend.angle"] - theirs["p.angle"])) <= 1e-15
-        errors[tol] = float(np.max(np.abs(r["pend.angle"] - ref["p.angle"])))
+        assert np.max(np.abs(angle - theirs["p.angle"])) <= 1e-15
+        errors[tol] = float(np.max(np.abs(angle - ref["p.angle"])))
     assert errors[1e-4] > 300 * errors[None] > 9000 * errors[1e-9] > 0, errors
     for bad in (-1.0, 0.0, 2.0, math.nan, math.inf):
         with pytest.raises(ValueError, match=r"pend: tolerance must be in \(0, 1\)"):
@@ -277,17 +288,12 @@ def test_fmu_load_passes_a_tolerance_to_a_co_simulation_fmu(tmp_path, version):
 def test_fmu_load_without_a_default_tolerance_defines_none(tmp_path):
     # an RK4 FMU (no DefaultExperiment tolerance): no tolerance is passed unless given; given
     # one, the FMU keeps its steps and says once that it ignores it
-    import fmu
-    system = pendulum()
-    path = export(system, tmp_path / "rk4.fmu", fmi_version=2, step=0.01, stop_time=1.0)
+    path = export(pendulum(), tmp_path / "rk4.fmu", fmi_version=2, step=0.01, stop_time=1.0)
     assert read_model_description(str(path)).defaultExperiment.tolerance is None
     runs = {}
     for tol in (None, 1e-8):
-        loaded = fmu.load(path, "pend", tolerance=tol, strip_prefix="p.")
+        runs[tol], loaded = run_loaded(path, tol, 1.0, 0.01)
         assert loaded.tolerance == tol
-        s = System("loaded")
-        s.add(loaded)
-        runs[tol] = s.simulate(0.0, 1.0, 0.01, 0.01, ["pend.angle"])["pend.angle"]
         ignored = [m for m in loaded.fmu_log if "tolerance" in str(m)]
         assert len(ignored) == (0 if tol is None else 1), list(loaded.fmu_log)
     assert np.array_equal(runs[None], runs[1e-8])
@@ -322,9 +328,7 @@ def test_fmu_load_passes_the_default_experiments_tolerance(tmp_path):
     # a DefaultExperiment tolerance (1e-4) other than the exported rtol (1e-7): fmu.load's
     # default passes it, as fmpy's does; a given tolerance replaces it
     import re
-    import fmu
-    system = pendulum()
-    path = export_dopri5(system, tmp_path / "pend.fmu", 2, step=1.0, stop_time=20.0)
+    path = export_dopri5(pendulum(), tmp_path / "pend.fmu", 2, step=1.0, stop_time=20.0)
     edited = tmp_path / "pend_1e-4.fmu"
     with zipfile.ZipFile(path) as old, zipfile.ZipFile(edited, "w") as new:
         for item in old.infolist():
@@ -336,11 +340,8 @@ def test_fmu_load_passes_the_default_experiments_tolerance(tmp_path):
             new.writestr(item, data)
     runs = {}
     for tol in (None, 1e-4, RTOL):
-        loaded = fmu.load(edited, "pend", tolerance=tol, strip_prefix="p.")
+        runs[tol], loaded = run_loaded(edited, tol, 20.0, 1.0)
         assert loaded.tolerance == (1e-4 if tol is None else tol)
-        s = System("loaded")
-        s.add(loaded)
-        runs[tol] = s.simulate(0.0, 20.0, 1.0, 1.0, ["pend.angle"])["pend.angle"]
     assert np.array_equal(runs[None], runs[1e-4])
     assert np.max(np.abs(runs[None] - runs[RTOL])) > 1e-6
     theirs, _ = run(edited, 20.0, 1.0, ["p.angle"])  # fmpy, at the DefaultExperiment's
